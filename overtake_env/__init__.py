@@ -1,0 +1,49 @@
+"""overtake-env: Gymnasium overtaking environments on highway-env (Duggal et al.'s scenario).
+
+Importing this package registers the environments, so ``gym.make("overtake-v0")`` works, and
+``gym.make("overtake_env:overtake-v0")`` imports and registers it in a fresh process (e.g. an
+SB3 ``SubprocVecEnv`` worker).
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+from overtake_env.env import (
+    OvertakeDenseEnv,
+    OvertakeEnv,
+    OvertakeSlowdownEnv,
+    OvertakeTwoWayEnv,
+)
+from overtake_env.features import DecodedObservation, FeatureLayout
+
+__version__ = "0.1.0"
+
+ENV_IDS = {
+    "overtake-v0": "overtake_env.env:OvertakeEnv",
+    "overtake-slowdown-v0": "overtake_env.env:OvertakeSlowdownEnv",
+    "overtake-dense-v0": "overtake_env.env:OvertakeDenseEnv",
+    "overtake-twoway-v0": "overtake_env.env:OvertakeTwoWayEnv",
+}
+"""Every registered id and its entry point."""
+
+
+def register_envs() -> None:
+    """Register every overtake id with Gymnasium (idempotent; also the plugin entry point)."""
+    for env_id, entry_point in ENV_IDS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point=entry_point)
+
+
+register_envs()
+
+__all__ = [
+    "ENV_IDS",
+    "DecodedObservation",
+    "FeatureLayout",
+    "OvertakeDenseEnv",
+    "OvertakeEnv",
+    "OvertakeSlowdownEnv",
+    "OvertakeTwoWayEnv",
+    "register_envs",
+]

@@ -1,0 +1,191 @@
+"""Validation of environment configuration dicts (highway-env style ``default_config()``).
+
+Every key of an overtake environment's config has a rule here. :func:`validate_config`
+raises ``ValueError`` naming the key and the allowed range or values on an unknown key or
+a bad value, so a typo in ``gym.make(id, config={...})`` never passes silently.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+OBSERVATION_TYPES = {"features": "features", "kinematics": "kinematics"}
+"""Accepted ``config["observation"]["type"]`` values (case-insensitive) -> canonical name."""
+ACTION_TYPES = {
+    "continuous": "continuous",
+    "continuousaction": "continuous",
+    "discrete_meta": "discrete_meta",
+    "discretemetaaction": "discrete_meta",
+}
+"""Accepted ``config["action"]["type"]`` values (case-insensitive) -> canonical name."""
+SCENARIO_KINDS = ("overtake", "slowdown", "dense", "twoway")
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One config key's rule: a check and the human-readable allowed range/values."""
+
+    check: Callable[[Any], bool]
+    allowed: str
+
+
+def _number(lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False) -> Rule:
+    def check(v: Any) -> bool:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            return False
+        return (v > lo if lo_open else v >= lo) and v <= hi
+
+    left = "(" if lo_open else "["
+    return Rule(check, f"a finite number in {left}{lo}, {hi}]")
+
+
+def _integer(lo: int, hi: int) -> Rule:
+    def check(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
+
+    return Rule(check, f"an integer in [{lo}, {hi}]")
+
+
+def _range(lo: float, hi: float) -> Rule:
+    def check(v: Any) -> bool:
+        return (
+            isinstance(v, (list, tuple))
+            and len(v) == 2
+            and all(_number(lo, hi).check(x) for x in v)
+            and v[0] <= v[1]
+        )
+
+    return Rule(check, f"a pair [low, high] with {lo} <= low <= high <= {hi}")
+
+
+def _boolean() -> Rule:
+    return Rule(lambda v: isinstance(v, bool), "True or False")
+
+
+def _choice(values: tuple) -> Rule:
+    return Rule(lambda v: v in values, f"one of {list(values)}")
+
+
+def _anything(description: str) -> Rule:
+    return Rule(lambda v: True, description)
+
+
+ENV_RULES: dict[str, Rule] = {
+    # The scene
+    "scenario": _choice(SCENARIO_KINDS),
+    "lanes_count": _integer(2, 4),
+    "vehicles_count": _integer(1, 6),
+    "duration": _number(1.0, 600.0),
+    "simulation_frequency": _integer(1, 100),
+    "policy_frequency": _integer(1, 100),
+    "ego_speed_range": _range(0.0, 40.0),
+    "traffic_speed_range": _range(0.0, 40.0),
+    "front_gap_range": _range(2.0, 200.0),
+    "road_length": _number(100.0, 100000.0),
+    # Perception uncertainty (Gaussian, std) on traffic positions [m] and velocities [m/s]
+    "noise_position_std": _number(0.0, 10.0),
+    "noise_velocity_std": _number(0.0, 10.0),
+    # Episode end and reward
+    "success_margin": _number(0.0, 100.0),
+    "success_lateral_tolerance": _number(0.05, 2.0),
+    "reference_speed": _number(0.0, 40.0, lo_open=True),
+    "collision_reward": _number(-100.0, 0.0),
+    "offroad_reward": _number(-100.0, 0.0),
+    "success_reward": _number(0.0, 100.0),
+    "comfort_weight": _number(0.0, 100.0),
+    # Action details
+    "acceleration_range": _range(-20.0, 20.0),
+    "steering_range": _range(-1.5, 1.5),
+    "target_speeds": Rule(
+        lambda v: isinstance(v, (list, tuple))
+        and len(v) >= 2
+        and all(_number(0.0, 40.0).check(x) for x in v)
+        and all(a < b for a, b in zip(v, v[1:])),
+        "a strictly increasing list of >= 2 speeds in [0, 40] m/s",
+    ),
+    # highway-env's own keys (rendering and engine), kept with their names
+    "observation": _anything("a dict with 'type' in {'features', 'kinematics'}"),
+    "action": _anything("a dict with 'type' in {'continuous', 'discrete_meta'}"),
+    "screen_width": _integer(16, 8192),
+    "screen_height": _integer(16, 8192),
+    "centering_position": Rule(
+        lambda v: isinstance(v, (list, tuple)) and len(v) == 2 and all(_number(0, 1).check(x) for x in v),
+        "a pair of numbers in [0, 1]",
+    ),
+    "scaling": _number(0.1, 100.0),
+    "show_trajectories": _boolean(),
+    "render_agent": _boolean(),
+    "offscreen_rendering": Rule(lambda v: v is None or isinstance(v, bool), "None, True or False"),
+    "manual_control": _boolean(),
+    "real_time_rendering": _boolean(),
+    "neighbour_vehicles_connected_lanes": _boolean(),
+    "other_vehicles_type": _anything("a class path (unused: traffic drives at constant velocity)"),
+}
+
+FEATURES_RULES: dict[str, Rule] = {
+    "type": _anything("'features'"),
+    "observed_vehicles": _integer(1, 16),
+    "max_distance": _number(10.0, 1000.0),
+}
+"""Keys of ``config["observation"]`` for the default feature-vector observation."""
+
+
+def _fail(key: str, value: Any, allowed: str) -> None:
+    raise ValueError(f"config[{key!r}] = {value!r} is invalid: expected {allowed}")
+
+
+def normalize_observation(obs_cfg: Any) -> dict:
+    """Check ``config["observation"]`` and fill the defaults of its type."""
+    if not isinstance(obs_cfg, dict) or "type" not in obs_cfg:
+        _fail("observation", obs_cfg, ENV_RULES["observation"].allowed)
+    kind = OBSERVATION_TYPES.get(str(obs_cfg["type"]).lower())
+    if kind is None:
+        _fail("observation.type", obs_cfg["type"], f"one of {sorted(OBSERVATION_TYPES)}")
+    if kind == "kinematics":
+        # highway-env's KinematicObservation validates its own keyword arguments.
+        return {**obs_cfg, "type": "Kinematics"}
+    out = {"type": "features", "observed_vehicles": 6, "max_distance": 150.0}
+    for key, value in obs_cfg.items():
+        rule = FEATURES_RULES.get(key)
+        if rule is None:
+            _fail(f"observation.{key}", value, f"a key among {sorted(FEATURES_RULES)}")
+        if key != "type" and not rule.check(value):
+            _fail(f"observation.{key}", value, rule.allowed)
+        if key != "type":
+            out[key] = value
+    return out
+
+
+def normalize_action(action_cfg: Any) -> dict:
+    """Check ``config["action"]`` (only ``type`` is read; details are top-level keys)."""
+    if not isinstance(action_cfg, dict) or "type" not in action_cfg:
+        _fail("action", action_cfg, ENV_RULES["action"].allowed)
+    extra = set(action_cfg) - {"type"}
+    if extra:
+        _fail(f"action.{sorted(extra)[0]}", action_cfg[sorted(extra)[0]], "only the key 'type' (set acceleration_range, steering_range, target_speeds at top level)")
+    kind = ACTION_TYPES.get(str(action_cfg["type"]).lower())
+    if kind is None:
+        _fail("action.type", action_cfg["type"], "one of ['continuous', 'discrete_meta']")
+    return {"type": kind}
+
+
+def validate_config(config: dict) -> dict:
+    """Return a validated copy of a full env config; raise ``ValueError`` naming the bad key."""
+    out = dict(config)
+    for key, value in config.items():
+        rule = ENV_RULES.get(key)
+        if rule is None:
+            raise ValueError(
+                f"unknown config key {key!r}; allowed keys: {sorted(ENV_RULES)}"
+            )
+        if not rule.check(value):
+            _fail(key, value, rule.allowed)
+    out["observation"] = normalize_observation(config["observation"])
+    out["action"] = normalize_action(config["action"])
+    if out["policy_frequency"] > out["simulation_frequency"]:
+        _fail("policy_frequency", out["policy_frequency"], f"an integer <= simulation_frequency ({out['simulation_frequency']})")
+    if out["simulation_frequency"] % out["policy_frequency"]:
+        _fail("simulation_frequency", out["simulation_frequency"], f"a multiple of policy_frequency ({out['policy_frequency']})")
+    return out

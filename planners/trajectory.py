@@ -1,0 +1,62 @@
+"""Plain data types shared by the planner modules: the ego state and a timed trajectory.
+
+Frame: the road frame of :mod:`overtake_env.features` (x along the road, y across it,
++y towards higher lane indices, heading from +x towards +y). SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EgoState:
+    """Ego state at planning time: position [m], heading [rad], speed [m/s],
+    longitudinal acceleration [m/s^2] and path curvature [1/m]."""
+
+    x: float
+    y: float
+    heading: float
+    speed: float
+    acceleration: float = 0.0
+    curvature: float = 0.0
+
+
+@dataclass(frozen=True)
+class TimedTrajectory:
+    """A time-parameterised trajectory sampled at increasing times ``t`` (all arrays shape (k,)).
+
+    ``v`` is the speed along the path [m/s], ``a`` its time derivative [m/s^2] and
+    ``yaw_rate`` the heading rate [rad/s].
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    yaw_rate: np.ndarray
+
+    def __post_init__(self) -> None:
+        k = len(self.t)
+        for name in ("x", "y", "heading", "v", "a", "yaw_rate"):
+            if len(getattr(self, name)) != k:
+                raise ValueError(f"TimedTrajectory.{name} has length {len(getattr(self, name))}, expected {k}")
+        if k < 2 or np.any(np.diff(self.t) <= 0):
+            raise ValueError("TimedTrajectory.t must have at least 2 strictly increasing samples")
+
+    @property
+    def duration(self) -> float:
+        """Time from the first to the last sample [s]."""
+        return float(self.t[-1] - self.t[0])
+
+    def at(self, t: float | np.ndarray) -> dict[str, np.ndarray]:
+        """Linearly interpolated state at time(s) ``t`` (clamped to the trajectory's span)."""
+        tt = np.clip(t, self.t[0], self.t[-1])
+        return {
+            name: np.interp(tt, self.t, getattr(self, name))
+            for name in ("x", "y", "heading", "v", "a", "yaw_rate")
+        }
