@@ -159,16 +159,21 @@ def normalize_observation(obs_cfg: Any) -> dict:
 
 
 def normalize_action(action_cfg: Any) -> dict:
-    """Check ``config["action"]`` (only ``type`` is read; details are top-level keys)."""
+    """Check ``config["action"]``: ``type`` and, for continuous actions, ``normalized`` (bool:
+    the box is [-1, 1]^2 mapped linearly onto the physical ranges, as SB3 recommends)."""
     if not isinstance(action_cfg, dict) or "type" not in action_cfg:
         _fail("action", action_cfg, ENV_RULES["action"].allowed)
-    extra = set(action_cfg) - {"type"}
+    extra = set(action_cfg) - {"type", "normalized"}
     if extra:
-        _fail(f"action.{sorted(extra)[0]}", action_cfg[sorted(extra)[0]], "only the key 'type' (set acceleration_range, steering_range, target_speeds at top level)")
+        key = sorted(extra)[0]
+        _fail(f"action.{key}", action_cfg[key], "only the keys 'type' and 'normalized' (set acceleration_range, steering_range, target_speeds at top level)")
     kind = ACTION_TYPES.get(str(action_cfg["type"]).lower())
     if kind is None:
         _fail("action.type", action_cfg["type"], "one of ['continuous', 'discrete_meta']")
-    return {"type": kind}
+    normalized = action_cfg.get("normalized", False)
+    if not isinstance(normalized, bool) or (normalized and kind != "continuous"):
+        _fail("action.normalized", normalized, "True or False (True only with type 'continuous')")
+    return {"type": kind, "normalized": normalized}
 
 
 def validate_config(config: dict) -> dict:

@@ -29,7 +29,24 @@ NUPLAN_LAT_ACC = 4.89
 """|lateral acceleration| comfort bound used to normalise the comfort penalty [m/s^2] (nuPlan)."""
 
 
-class TrafficVehicle(Vehicle):
+EGO_COLOR = (50, 120, 255)
+"""Rendering colours as in the paper's figures: ego blue, front vehicle green, others red-ish."""
+FRONT_COLOR = (50, 200, 0)
+TRAFFIC_COLOR = (200, 200, 0)
+CRASH_COLOR = (255, 60, 60)
+
+
+class PaintedVehicle:
+    """Mixin: a fixed rendering colour (``paint``) that turns red once the vehicle has crashed."""
+
+    paint: tuple[int, int, int] = TRAFFIC_COLOR
+
+    @property
+    def color(self) -> tuple[int, int, int]:
+        return CRASH_COLOR if self.crashed else self.paint
+
+
+class TrafficVehicle(PaintedVehicle, Vehicle):
     """A traffic vehicle that keeps its lane, heading and speed (the paper's constant velocity)."""
 
     def step(self, dt: float) -> None:
@@ -39,15 +56,22 @@ class TrafficVehicle(Vehicle):
             self.history.appendleft(self.create_from(self))
 
 
-class EgoVehicle(Vehicle):
+class EgoVehicle(PaintedVehicle, Vehicle):
     """highway-env's kinematic bicycle, with brakes that stop the car instead of reversing it."""
 
     MIN_SPEED = 0.0
+    paint = EGO_COLOR
 
     def step(self, dt: float) -> None:
         """Integrate the bicycle model (``Vehicle.step``) and clamp the speed at 0."""
         super().step(dt)
         self.speed = max(self.speed, 0.0)
+
+
+class EgoMDPVehicle(PaintedVehicle, MDPVehicle):
+    """highway-env's MDPVehicle (DiscreteMetaAction ego), painted as the ego."""
+
+    paint = EGO_COLOR
 
 
 class EgoRoad(Road):
@@ -64,21 +88,32 @@ class EgoRoad(Road):
 
 
 class PhysicalContinuousAction(ActionType):
-    """Continuous [acceleration m/s^2, steering rad] in physical units (not normalised).
+    """Continuous [acceleration m/s^2, steering rad] in physical units by default.
 
-    Out-of-bounds values are clipped to the box; non-finite values or a wrong shape raise
-    ``ValueError`` so a NaN never reaches the vehicle state.
+    With ``normalized=True`` the space is [-1, 1]^2, mapped linearly onto the physical ranges
+    (what SB3 recommends for its continuous-action agents). Out-of-bounds values are clipped to
+    the box; non-finite values or a wrong shape raise ``ValueError`` so a NaN never reaches the
+    vehicle state.
     """
 
     def __init__(self, env: AbstractEnv, acceleration_range: tuple[float, float],
-                 steering_range: tuple[float, float], **kwargs: Any) -> None:
+                 steering_range: tuple[float, float], normalized: bool = False, **kwargs: Any) -> None:
         super().__init__(env)
-        self.low = np.array([acceleration_range[0], steering_range[0]], dtype=np.float32)
-        self.high = np.array([acceleration_range[1], steering_range[1]], dtype=np.float32)
+        self.physical_low = np.array([acceleration_range[0], steering_range[0]], dtype=np.float64)
+        self.physical_high = np.array([acceleration_range[1], steering_range[1]], dtype=np.float64)
+        self.normalized = normalized
+        self.low = -np.ones(2) if normalized else self.physical_low
+        self.high = np.ones(2) if normalized else self.physical_high
         self.last_action = np.zeros(2, dtype=np.float32)
 
     def space(self) -> spaces.Box:
-        return spaces.Box(self.low, self.high, shape=(2,), dtype=np.float32)
+        return spaces.Box(self.low.astype(np.float32), self.high.astype(np.float32), shape=(2,), dtype=np.float32)
+
+    def to_physical(self, action: np.ndarray) -> np.ndarray:
+        """Map a clipped action of this space to [acceleration m/s^2, steering rad]."""
+        if not self.normalized:
+            return action
+        return self.physical_low + (action + 1.0) * 0.5 * (self.physical_high - self.physical_low)
 
     @property
     def vehicle_class(self) -> type:
@@ -94,7 +129,7 @@ class PhysicalContinuousAction(ActionType):
         return np.clip(a, self.low, self.high)
 
     def act(self, action: np.ndarray) -> None:
-        a = self.clip(action)
+        a = self.to_physical(self.clip(action))
         self.controlled_vehicle.act({"acceleration": float(a[0]), "steering": float(a[1])})
         self.last_action = a.astype(np.float32)
 
@@ -162,6 +197,8 @@ class OvertakeEnv(AbstractEnv):
     ``Box([-5, -0.5], [5, 0.5])`` float32: longitudinal acceleration [m/s^2] and front-wheel
     steering angle [rad] (``acceleration_range``, ``steering_range``). Values outside the box are
     clipped; NaN/inf raise ``ValueError``. The ego cannot reverse (speed is clamped at 0).
+    ``config={"action": {"type": "continuous", "normalized": True}}``: the same in ``[-1, 1]^2``,
+    mapped linearly onto the physical ranges (the form SB3's continuous agents expect).
     ``config={"action": {"type": "discrete_meta"}}``: highway-env's DiscreteMetaAction
     (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER) over ``target_speeds``.
 
@@ -260,7 +297,8 @@ class OvertakeEnv(AbstractEnv):
             self.observation_type = observation_factory(self, obs_cfg)
         if self.config["action"]["type"] == "continuous":
             self.action_type = PhysicalContinuousAction(
-                self, self.config["acceleration_range"], self.config["steering_range"]
+                self, self.config["acceleration_range"], self.config["steering_range"],
+                normalized=self.config["action"]["normalized"],
             )
         else:
             self.action_type = DiscreteMetaAction(self, target_speeds=self.config["target_speeds"])
@@ -299,7 +337,7 @@ class OvertakeEnv(AbstractEnv):
         lane_y = lambda lane: LANE_WIDTH * lane  # noqa: E731 (straight road: lane centre line)
         ego_cls = self.action_type.vehicle_class
         if self.config["action"]["type"] == "discrete_meta":
-            ego_cls = functools.partial(MDPVehicle, target_speeds=cfg["target_speeds"])
+            ego_cls = functools.partial(EgoMDPVehicle, target_speeds=cfg["target_speeds"])
         ego_spec = spec["ego"]
         ego = ego_cls(self.road, [ego_spec["x"], lane_y(ego_spec["lane"])], 0.0, ego_spec["speed"])
         self.road.vehicles.append(ego)
@@ -309,6 +347,8 @@ class OvertakeEnv(AbstractEnv):
             self.road.vehicles.append(TrafficVehicle(self.road, [v["x"], lane_y(v["lane"])], heading, v["speed"]))
         front = front_vehicle_index(spec)
         self.front_vehicle = None if front is None else self.road.vehicles[1 + front]
+        if self.front_vehicle is not None:
+            self.front_vehicle.paint = FRONT_COLOR
         self.front_lane_y = lane_y(ego_spec["lane"])
         self._kinematics = StepKinematics()
 
@@ -319,8 +359,8 @@ class OvertakeEnv(AbstractEnv):
             raise RuntimeError("call reset() before step()")
         if isinstance(self.action_type, PhysicalContinuousAction):
             action = self.action_type.clip(action)
-        elif not self.action_space.contains(np.asarray(action, dtype=np.int64).reshape(())):
-            raise ValueError(f"action {action!r} is not in {self.action_space}")
+        else:
+            action = self._discrete_action(action)
         ego = self.vehicle
         before = (ego.position[0], ego.speed, ego.heading, self._kinematics.acceleration)
         dt = 1.0 / self.config["policy_frequency"]
@@ -343,6 +383,13 @@ class OvertakeEnv(AbstractEnv):
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(terminated), bool(truncated), info
+
+    def _discrete_action(self, action: Any) -> int:
+        """Validate a DiscreteMetaAction index (an integer in [0, n))."""
+        a = np.asarray(action)
+        if a.size != 1 or not np.issubdtype(a.dtype, np.integer) or not self.action_space.contains(int(a.reshape(()))):
+            raise ValueError(f"action {action!r} is not an integer in [0, {self.action_space.n})")
+        return int(a.reshape(()))
 
     # ------------------------------------------------------------------ observation
     def traffic_state(self) -> np.ndarray:
