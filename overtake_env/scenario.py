@@ -58,17 +58,20 @@ def _ego_and_front(rng: np.random.Generator, config: dict, ego_lane: int,
 
 def generate_overtake(rng: np.random.Generator, config: dict) -> dict:
     """overtake-v0: slow front vehicle in the ego lane, 0..vehicles_count-1 vehicles in the
-    passing lane either beside/behind the ego or ahead of the front vehicle, where they may
-    cut the passing window short."""
+    passing lane either beside/behind the ego or ahead of the front vehicle, where they cut the
+    passing window short (those ahead drive at least as fast as the front vehicle, so the window
+    narrows the choice of primitive but never closes)."""
     ego_lane = config["lanes_count"] - 1
     ego, front = _ego_and_front(rng, config, ego_lane)
     vehicles = [front]
+    hi = config["traffic_speed_range"][1]
     for _ in range(rng.integers(0, config["vehicles_count"])):
         lane = ego_lane - 1
-        speed = rng.uniform(*config["traffic_speed_range"])
         if rng.uniform() < 0.5:
+            speed = rng.uniform(*config["traffic_speed_range"])
             _place(rng, vehicles, lane, ego["x"] - 45.0, ego["x"] - 8.0, speed)
         else:
+            speed = rng.uniform(min(front["speed"], hi), hi)
             _place(rng, vehicles, lane, front["x"] + 35.0, front["x"] + 110.0, speed)
     return {"ego": ego, "vehicles": vehicles}
 

@@ -1,0 +1,458 @@
+"""The paper's planner as a scripted policy (Fig. 2 and Fig. 6): RCS behaviour layer + Bezier
+candidates + velocity obstacle + non-linear time scaling + tracker, on the env's observation only.
+
+One control step (``predict``)::
+
+    obs --decode--> SituationAssessment --> BehaviourSpecialist --> DecisionBroker (Fig. 3)
+        every ``replan_period``: candidates (III-A) [-> selector subset (III-B/C)] -> velocity
+        obstacle s_res (III-D) -> time scaling of the chosen one (III-E) -> TimedTrajectory
+        every step: tracker -> [acceleration, steering]
+
+Frames. Each replan works in a local road frame whose x origin is the ego position at that
+replan (the observation gives only relative traffic positions); between replans the ego's x in
+that frame is dead-reckoned with the env's own Euler step (speed and direction of travel of the
+previous step), y and heading come from the observation.
+
+Collision geometry. Vehicles are 5 m x 2 m rectangles aligned with the road; the Minkowski sum
+of two is a 10 m x 4 m rectangle, enclosed by the ellipse with semi-axes ``5 sqrt 2`` and
+``2 sqrt 2`` (plus ``k_sigma`` perception sigmas). The velocity obstacle (eqs. 2-5) is
+affine-invariant, so positions and velocities are scaled by the semi-axes and the disc test
+runs with ``R = 1``: an exact ellipse test with the paper's closed-form circle maths.
+
+Nominal timing. Every candidate is traversed at the cruise speed ``desired_speed`` (the paper's
+``v_current``; using the cruise speed lets the ego regain speed after a SLOW-DOWN) and the VO is
+evaluated at every sample of that timing. Where the nominal timing itself drives into a vehicle
+(e.g. the lane-keeping path behind a slower car), later samples of that vehicle are meaningless
+under nominal timing; they are dropped, and the cones of the samples before the conflict bound
+``s`` (for a slower front car: ``s <= v_front / desired_speed``, i.e. follow it).
+
+Fallbacks never raise inside an episode: no admissible ``s`` or an infeasible time-scaling QP
+gives a SLOW-DOWN braking profile along the lane (counted in ``fallbacks``); an imminent
+collision with nothing admissible triggers SYSTEM-STOP (brake to standstill).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable
+
+import numpy as np
+
+from overtake_env.features import DecodedObservation, FeatureLayout
+from planners.behaviour import (
+    AssessmentConfig,
+    BrokerState,
+    DecisionBroker,
+    Event,
+    Recommendation,
+    abort_event,
+    abort_is_safe,
+    assess,
+    recommend,
+)
+from planners.primitives import (
+    LANE_KEEP,
+    OVERTAKE,
+    CandidateSet,
+    PrimitiveConfig,
+    bicycle_course_curvature,
+    candidate_family,
+)
+from planners.time_scaling import TimeScaler, TimeScalingConfig, TimeScalingLimits
+from planners.tracker import TrackerConfig, track
+from planners.trajectory import EgoState, TimedTrajectory
+from planners.velocity_obstacle import (
+    VelocityObstacleConfig,
+    forbidden_intervals,
+    predict_constant_velocity,
+    resultant_scale,
+    select_candidate,
+)
+
+VEHICLE_LENGTH = 5.0
+VEHICLE_WIDTH = 2.0
+LANE_WIDTH = 4.0
+
+Selector = Callable[[np.ndarray, CandidateSet], np.ndarray | None]
+"""A primitive selector (section III-B/C): (paper feature vector, candidate family) -> family
+indices to search, or None for all. The lane-keeping candidate (index 0) is always kept."""
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of :class:`PaperPlanner` (SI units); nested component configs are validated by their own classes."""
+
+    desired_speed: float = 15.0  # [m/s] cruise speed, the nominal speed of every candidate
+    replan_period: float = 0.3  # [s] how often the modular control replans (tracking runs every step)
+    vo_samples: int = 30  # K samples per candidate for the velocity obstacle
+    trajectory_samples: int = 120  # samples of the time-parameterised output trajectory
+    overtake_min_scale: float = 0.9  # OVERTAKE is feasible if some overtaking candidate has s_res >= this
+    pass_margin: float = 4.0  # [m] bumper gap ahead of the overtaken vehicle before returning to its lane
+    min_passing_speed_gain: float = 2.5  # [m/s] an overtake must be driven this much faster than the overtaken vehicle
+    fallback_deceleration: float = 3.0  # [m/s^2] SLOW-DOWN braking profile when no plan is admissible
+    emergency_ttc: float = 1.5  # [s] below this time to collision with nothing admissible: SYSTEM-STOP
+    primitives: PrimitiveConfig = field(default_factory=PrimitiveConfig)
+    vo: VelocityObstacleConfig = field(default_factory=lambda: VelocityObstacleConfig(s_min=0.0, s_max=1.5, horizon=2.5))
+    time_scaling: TimeScalingConfig = field(default_factory=TimeScalingConfig)
+    limits: TimeScalingLimits = field(default_factory=lambda: TimeScalingLimits(v_max=20.0, ax_max=3.0, ay_max=2.5, alpha_max=1.0))
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    assessment: AssessmentConfig = field(default_factory=AssessmentConfig)
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (
+            ("desired_speed", 0.5, 40.0), ("replan_period", 0.01, 10.0), ("overtake_min_scale", 0.0, 2.0),
+            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+                raise ValueError(f"PlannerConfig.{name} must be a number in [{lo}, {hi}], got {value!r}")
+        for name, lo, hi in (("vo_samples", 2, 1000), ("trajectory_samples", 10, 10000)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ValueError(f"PlannerConfig.{name} must be an integer in [{lo}, {hi}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Outcome of one replan of the modular control."""
+
+    trajectory: TimedTrajectory
+    candidate: int  # family index executed (-1 for the fallback braking profile)
+    kind: str  # "overtake", "lane-keep" or "fallback"
+    scale: float  # s_res of the executed candidate (NaN for the fallback)
+    s_res: np.ndarray  # (N,) of the searched family (NaN where not searched or not admissible)
+    searched: np.ndarray  # family indices that went through the VO
+    family: CandidateSet
+
+
+def ellipse_semi_axes(position_sigma: float, k_sigma: float) -> np.ndarray:
+    """Semi-axes [m] of the ellipse enclosing the 10 m x 4 m Minkowski sum of two vehicles, inflated by k sigma (III-D)."""
+    base = np.array([VEHICLE_LENGTH, VEHICLE_WIDTH]) * math.sqrt(2.0)
+    return base + k_sigma * position_sigma
+
+
+def candidate_scales(
+    family: CandidateSet,
+    traffic_position: np.ndarray,
+    traffic_velocity: np.ndarray,
+    semi_axes: np.ndarray,
+    speed: float,
+    config: PlannerConfig,
+) -> np.ndarray:
+    """s_res (N,) of every candidate against constant-velocity traffic (eqs. 2-5, section III-D).
+
+    Samples the candidates at ``speed`` (nominal timing), predicts the traffic at the same
+    times, scales both by the ellipse ``semi_axes`` (so R = 1), drops each vehicle's samples
+    from its first nominal conflict on (see module docstring) and intersects the admissible
+    scales over vehicles and samples.
+    """
+    timing = family.nominal_timing(speed, config.vo_samples)
+    if len(traffic_position) == 0:
+        return np.ones(len(family))
+    scale = 1.0 / semi_axes
+    ego_p = timing.position * scale
+    ego_v = timing.velocity * scale
+    traffic = predict_constant_velocity(traffic_position, traffic_velocity, timing.t) * scale  # (N, n, K, 2)
+    lo, hi = forbidden_intervals(ego_p, ego_v, traffic, traffic_velocity * scale, 1.0, config.vo.horizon)
+    inside = np.hypot(*np.moveaxis(ego_p[:, None] - traffic, -1, 0)) < 1.0  # (N, n, K)
+    later = np.cumsum(inside[..., 1:], axis=-1) > 0
+    dropped = np.concatenate([np.zeros_like(inside[..., :1]), later], axis=-1)
+    lo = np.where(dropped, np.inf, lo)
+    hi = np.where(dropped, -np.inf, hi)
+    return resultant_scale(lo, hi, config.vo.s_min, config.vo.s_max)
+
+
+def braking_trajectory(path_xy: np.ndarray, v0: float, a0: float, deceleration: float, v_end: float) -> TimedTrajectory:
+    """SLOW-DOWN fallback: brake along ``path_xy`` (k, 2) at ``deceleration`` from ``v0`` to ``v_end`` (or standstill)."""
+    seg = np.hypot(*np.diff(path_xy, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    v_end = min(max(v_end, 0.0), v0)
+    v = np.sqrt(np.maximum(v0**2 - 2.0 * deceleration * s, v_end**2))
+    stopped = v < 1e-3
+    v_mid = 0.5 * (v[1:] + v[:-1])
+    dt = np.where(v_mid > 1e-3, seg / np.maximum(v_mid, 1e-3), 0.1)
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    a = np.where(v > v_end + 1e-6, -deceleration, 0.0)
+    heading = np.unwrap(np.arctan2(*np.diff(path_xy, axis=0).T[::-1]))
+    heading = np.concatenate([heading, heading[-1:]])
+    keep = ~stopped | (np.arange(len(v)) == np.argmax(stopped))
+    return TimedTrajectory(t=t[keep], x=path_xy[keep, 0], y=path_xy[keep, 1], heading=heading[keep],
+                           v=v[keep], a=a[keep], yaw_rate=np.zeros(int(keep.sum())))
+
+
+class PaperPlanner:
+    """The paper's planner (RCS + SVM-reduced Bezier primitives + VO + SCP time scaling) as a policy.
+
+    ``PaperPlanner()`` plans for the default ``overtake-v0`` config; ``PaperPlanner(env)`` reads
+    the road geometry, control frequency, action bounds and perception noise from the env's
+    public ``config``. ``selector`` restricts the searched candidates (section III-B/C); without
+    one every candidate is searched (:class:`HeuristicPerturbationPlanner`). ``predict`` has the
+    SB3 shape and never raises inside an episode.
+    """
+
+    def __init__(self, env: Any = None, config: PlannerConfig | None = None, selector: Selector | None = None) -> None:
+        from overtake_env.env import OvertakeEnv  # public config only; no simulator state is read
+
+        env_config = OvertakeEnv.default_config() if env is None else dict(getattr(env, "unwrapped", env).config)
+        obs_cfg = env_config["observation"]
+        if str(obs_cfg.get("type", "")).lower() != "features":
+            raise ValueError("PaperPlanner needs the default 'features' observation (config['observation']['type'])")
+        if str(env_config["action"].get("type")).lower() not in ("continuous", "continuousaction") or env_config["action"].get("normalized", False):
+            raise ValueError("PaperPlanner needs the physical continuous action (config['action'] = {'type': 'continuous'})")
+        self.config = config or PlannerConfig()
+        if not isinstance(self.config, PlannerConfig):
+            raise TypeError(f"config must be a PlannerConfig, got {type(self.config).__name__}")
+        self.lanes_count = int(env_config["lanes_count"])
+        self.layout = FeatureLayout(n=obs_cfg.get("observed_vehicles", 6), max_distance=float(obs_cfg.get("max_distance", 150.0)),
+                                    max_lateral=LANE_WIDTH * (self.lanes_count + 1))
+        self.dt = 1.0 / float(env_config["policy_frequency"])
+        self.semi_axes = ellipse_semi_axes(float(env_config["noise_position_std"]), self.config.vo.k_sigma)
+        tracker = replace(self.config.tracker, control_period=self.dt,
+                          acceleration_bounds=tuple(env_config["acceleration_range"]),
+                          steering_bounds=tuple(env_config["steering_range"]))
+        self.tracker_config = tracker
+        self.selector = selector
+        self.scaler = TimeScaler(self.config.time_scaling, self.config.limits)
+        self._u_out = np.linspace(0.0, 1.0, self.config.trajectory_samples)
+        self.broker = DecisionBroker()
+        self.reset()
+
+    # ------------------------------------------------------------------ episode state
+    def reset(self) -> None:
+        """Forget the episode: automaton back to SYSTEM-RUN/FOLLOW-LANE, counters to zero."""
+        self.broker.reset()
+        self.plan: Plan | None = None
+        self.plan_time = 0.0
+        self.x = 0.0  # ego x in the frame of the current plan (dead-reckoned)
+        self.prev: tuple[float, float, float] | None = None  # speed, heading, steering of the last step
+        self.last_action = np.zeros(2)
+        self.home_lane: int | None = None
+        self.fallbacks = 0
+        self.replans = 0
+        self.widenings = 0
+        self.last_info: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ SB3 interface
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Action [acceleration, steering] for one observation (SB3 ``predict`` shape; batch of one is accepted)."""
+        start = time.perf_counter()
+        obs = np.asarray(observation, dtype=np.float64)
+        batched = obs.ndim == 2
+        if batched:
+            if obs.shape[0] != 1:
+                raise ValueError(f"PaperPlanner.predict takes one observation (or a batch of one), got shape {obs.shape}")
+            obs = obs[0]
+        if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
+            self.reset()
+        decoded = self.layout.decode(obs)
+        action = self._step(decoded, obs)
+        self.last_action = action
+        self.last_info["planning_time"] = time.perf_counter() - start
+        out = action.astype(np.float32)
+        return (out[None] if batched else out), state
+
+    # ------------------------------------------------------------------ one control step
+    def _step(self, d: DecodedObservation, obs: np.ndarray) -> np.ndarray:
+        self._dead_reckon(d)
+        t_plan = self.plan_time
+        replanned = False
+        if self.plan is None or t_plan >= self.config.replan_period - 1e-9 or t_plan >= self.plan.trajectory.duration:
+            self._replan(d, obs)
+            replanned = True
+        if self.broker.state is BrokerState.STOP:
+            action = self._stop_action(d)
+        else:
+            action = track(self.plan.trajectory, self.plan_time, self.x, d.ego_lateral, d.ego_heading,
+                           d.ego_speed, self.tracker_config)
+        self.last_info.update({
+            "state": str(self.broker.state),
+            "replanned": replanned,
+            "fallbacks": self.fallbacks,
+            "replans": self.replans,
+            "widenings": self.widenings,
+            "plan_kind": None if self.plan is None else self.plan.kind,
+        })
+        return np.asarray(action, dtype=np.float64)
+
+    def _dead_reckon(self, d: DecodedObservation) -> None:
+        """Advance the ego x of the plan frame with the env's Euler step of the last action."""
+        if self.prev is not None:
+            speed, heading, steering = self.prev
+            course, _ = bicycle_course_curvature(heading, steering)
+            self.x += speed * math.cos(course) * self.dt
+            self.plan_time += self.dt
+        self.prev = (d.ego_speed, d.ego_heading, float(self.last_action[1]))
+
+    def _ego_state(self, d: DecodedObservation) -> EgoState:
+        course, curvature = bicycle_course_curvature(d.ego_heading, float(self.last_action[1]))
+        return EgoState(x=0.0, y=d.ego_lateral, heading=course, speed=max(d.ego_speed, 0.1),
+                        acceleration=float(self.last_action[0]), curvature=curvature)
+
+    def _traffic(self, d: DecodedObservation) -> tuple[np.ndarray, np.ndarray]:
+        present = d.present
+        pos = d.rel_position[present] + np.array([0.0, d.ego_lateral])
+        vel = np.stack([d.velocity[present], np.zeros(int(present.sum()))], axis=1)
+        return pos, vel
+
+    # ------------------------------------------------------------------ replanning (modular control)
+    def _replan(self, d: DecodedObservation, obs: np.ndarray) -> None:
+        self.replans += 1
+        self.x, self.plan_time = 0.0, 0.0
+        cfg = self.config
+        assessment = assess(d, LANE_WIDTH, self.lanes_count, cfg.assessment)
+        ego = self._ego_state(d)
+        pos, vel = self._traffic(d)
+        running_overtake = self.broker.state is BrokerState.RUN_OVERTAKE
+        if self.home_lane is None:  # the lane of the slow traffic; every manoeuvre returns to it
+            self.home_lane = assessment.ego_lane
+        home_y = LANE_WIDTH * self.home_lane
+        pass_lane = self.home_lane - 1 if self.home_lane >= 1 else self.home_lane + 1
+        front = self._overtaken_vehicle(pos, vel, home_y, include_alongside=running_overtake)
+        pass_offset = d.ego_lateral - LANE_WIDTH * pass_lane
+        v_nom = cfg.desired_speed
+        family, searched, s_res = self._evaluate(ego, obs, pos, vel, front, home_y, pass_lane, pass_offset, v_nom)
+        overtaking = searched[family.kind[searched] == OVERTAKE]
+        best = select_candidate(s_res[overtaking]) if len(overtaking) else None
+        if best is not None and s_res[overtaking[best]] < cfg.overtake_min_scale:
+            # Second pass at the speed the first pass could admit: the nominal timing (and the
+            # passing-leg length) then matches the speed the overtake would really be driven at.
+            v_nom = float(max(s_res[overtaking[best]] * v_nom, 0.5))
+            family, searched, s_res = self._evaluate(ego, obs, pos, vel, front, home_y, pass_lane, pass_offset, v_nom)
+            overtaking = searched[family.kind[searched] == OVERTAKE]
+        ok = s_res[overtaking] >= cfg.overtake_min_scale
+        if front is not None:
+            ok &= s_res[overtaking] * v_nom >= vel[front, 0] + cfg.min_passing_speed_gain
+        best_overtake = select_candidate(np.where(ok, s_res[overtaking], np.nan)) if len(overtaking) else None
+        feasible = best_overtake is not None
+        event = self._broker_event(assessment, feasible, running_overtake, pos, vel, home_y, d)
+        state = self.broker.step(event)
+        passed = front is None or pos[front, 0] < -(VEHICLE_LENGTH + cfg.pass_margin)
+        if state is BrokerState.RUN_OVERTAKE and not passed:
+            choice = overtaking[best_overtake] if best_overtake is not None else self._any(overtaking, s_res)
+        else:  # (the return leg of a finished pass is lane keeping towards the home lane too)
+            choice = 0  # lane keeping: FOLLOW-LANE (s ~ 1) or SLOW-DOWN (s < 1)
+        self.plan = self._time_scale(family, choice, s_res, searched, d, v_nom, state)
+
+    def _evaluate(self, ego: EgoState, obs: np.ndarray, pos: np.ndarray, vel: np.ndarray, front: int | None,
+                  home_y: float, pass_lane: int, pass_offset: float, v_nom: float) -> tuple[CandidateSet, np.ndarray, np.ndarray]:
+        """Candidate family at nominal speed ``v_nom`` (III-A), the searched subset (III-B/C) and its s_res (III-D)."""
+        pass_length = self._pass_length(front, pos, vel, v_nom, pass_offset)
+        family = candidate_family(ego, home_y, LANE_WIDTH * pass_lane, min(pass_length, 1000.0), self.config.primitives)
+        searched = self._searched(obs, family)
+        s_res = np.full(len(family), np.nan)
+        s_res[searched] = candidate_scales(family.subset(searched), pos, vel, self.semi_axes, v_nom, self.config)
+        if not math.isfinite(pass_length):  # the front vehicle is not slower: nothing to overtake
+            s_res[family.kind == OVERTAKE] = np.nan
+        return family, searched, s_res
+
+    def _searched(self, obs: np.ndarray, family: CandidateSet) -> np.ndarray:
+        """Family indices to evaluate: the selector's subset (plus lane keeping) or all."""
+        everything = np.arange(len(family))
+        if self.selector is None:
+            return everything
+        try:
+            chosen = self.selector(self.layout.paper_features(obs), family)
+        except Exception:  # a broken selector must not end the episode: search everything
+            chosen = None
+        if chosen is None:
+            return everything
+        chosen = np.unique(np.concatenate([[0], np.asarray(chosen, dtype=int)]))
+        return chosen[(chosen >= 0) & (chosen < len(family))]
+
+    @staticmethod
+    def _any(indices: np.ndarray, s_res: np.ndarray) -> int:
+        best = select_candidate(s_res[indices]) if len(indices) else None
+        return int(indices[best]) if best is not None else 0
+
+    def _overtaken_vehicle(self, pos: np.ndarray, vel: np.ndarray, home_y: float, include_alongside: bool) -> int | None:
+        """Index of the vehicle to pass: nearest same-direction vehicle in the home lane ahead (or alongside while overtaking)."""
+        if len(pos) == 0:
+            return None
+        lo = -(VEHICLE_LENGTH + 15.0) if include_alongside else 0.0
+        ok = (np.abs(pos[:, 1] - home_y) < LANE_WIDTH / 2) & (pos[:, 0] > lo) & (vel[:, 0] >= 0.0)
+        if not ok.any():
+            return None
+        return int(np.argmin(np.where(ok, pos[:, 0], np.inf)))
+
+    def _pass_length(self, front: int | None, pos: np.ndarray, vel: np.ndarray, v_nom: float, offset_to_pass_lane: float) -> float:
+        """Length [m] of the passing leg so the ego is ``pass_margin`` ahead of the overtaken vehicle before returning.
+
+        The ego covers the lane change out (at least its shortest length, none once it is in
+        the passing lane) plus the passing leg while gaining ``x_front + L + margin`` on the
+        overtaken vehicle at the relative speed ``v_nom - v_front``.
+        """
+        lc_min = self.config.primitives.lane_change_length_range[0]
+        if front is None:
+            return 10.0
+        closing = v_nom - vel[front, 0]
+        if closing < 0.5:
+            return math.inf
+        gain = pos[front, 0] + VEHICLE_LENGTH + self.config.pass_margin
+        out_leg = lc_min * min(abs(offset_to_pass_lane) / LANE_WIDTH, 1.0)
+        return float(max(v_nom * gain / closing - out_leg, 10.0))
+
+    def _broker_event(self, assessment: Any, feasible: bool, running_overtake: bool, pos: np.ndarray,
+                      vel: np.ndarray, home_y: float, d: DecodedObservation) -> Event | Recommendation:
+        """The event for the Decision Broker this cycle (Fig. 3)."""
+        if self.broker.state is BrokerState.STOP:
+            return Event.RESUME if d.ego_speed < 0.5 and assessment.front_time_to_collision > self.config.emergency_ttc else Event.EMERGENCY
+        if running_overtake:
+            front = self._overtaken_vehicle(pos, vel, home_y, True)
+            passed = front is None or pos[front, 0] < -(VEHICLE_LENGTH + self.config.pass_margin)
+            if passed and abs(d.ego_lateral - home_y) < 0.5:
+                return Event.OVERTAKE_COMPLETE
+            if passed:
+                return Event.OVERTAKE
+            if not feasible:
+                gap = math.inf if front is None else pos[front, 0] - VEHICLE_LENGTH
+                closing = 0.0 if front is None else d.ego_speed - vel[front, 0]
+                in_home_lane = abs(d.ego_lateral - home_y) < 1.0
+                safe = abort_is_safe(gap, closing, max_deceleration=self.config.fallback_deceleration, min_gap=self.config.pass_margin)
+                return abort_event(bool(in_home_lane or safe))
+            return Event.OVERTAKE
+        if assessment.front_time_to_collision < self.config.emergency_ttc and not feasible and assessment.front_gap < 2.0:
+            return Event.EMERGENCY
+        return recommend(assessment, feasible)
+
+    # ------------------------------------------------------------------ time scaling (III-E)
+    def _time_scale(self, family: CandidateSet, choice: int, s_res: np.ndarray, searched: np.ndarray,
+                    d: DecodedObservation, v_nom: float, state: BrokerState) -> Plan:
+        s = float(s_res[choice])
+        kind = "overtake" if family.kind[choice] == OVERTAKE else "lane-keep"
+        v0 = max(d.ego_speed, 0.1)
+        a0 = float(np.clip(self.last_action[0], -self.config.limits.ax_max, self.config.limits.ax_max))
+        if state is BrokerState.RUN_FOLLOW_LANE and kind == "lane-keep" and not (s < 1.0):
+            s = 1.0 if not math.isnan(s) else s
+        if not math.isnan(s) and s * v_nom > 0.05:
+            path = [a[0] for a in family.subset([choice]).derivatives(self.scaler.u_grid, 3)]
+            result = self.scaler.solve(path, v0=v0, a0=a0, v_target=s * v_nom)
+            if result.success or result.feasible:
+                out_path = [a[0] for a in family.subset([choice]).derivatives(self._u_out, 2)]
+                try:
+                    traj = result.trajectory(self._u_out, out_path)
+                    return Plan(traj, int(choice), kind, s, s_res, searched, family)
+                except ValueError:  # degenerate profile (e.g. udot underflow): fall back below
+                    pass
+        self.fallbacks += 1
+        keep = family.subset([0]).derivatives(self._u_out, 0)[0][0]
+        v_end = 0.0 if math.isnan(s) else s * v_nom
+        traj = braking_trajectory(keep, v0, a0, self.config.fallback_deceleration, v_end)
+        return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
+
+    def _stop_action(self, d: DecodedObservation) -> np.ndarray:
+        """SYSTEM-STOP: brake hard to standstill while holding the lane."""
+        lo, hi = self.tracker_config.acceleration_bounds
+        steer_lo, steer_hi = self.tracker_config.steering_bounds
+        y_err = d.ego_lateral - LANE_WIDTH * (self.home_lane or 0)
+        steer = float(np.clip(-0.1 * y_err - 1.0 * d.ego_heading, steer_lo, steer_hi))
+        return np.array([lo if d.ego_speed > 0.0 else 0.0, steer])
+
+
+class HeuristicPerturbationPlanner(PaperPlanner):
+    """The heuristic-perturbation baseline of Table I: the same planner searching all N candidates."""
+
+    def __init__(self, env: Any = None, config: PlannerConfig | None = None) -> None:
+        super().__init__(env, config=config, selector=None)

@@ -1,0 +1,787 @@
+"""Non-linear time scaling of a fixed path by sequential convex programming (section III-E, eqs. (6)-(15)).
+
+Problem. A fixed planar path ``X(u) = (x(u), y(u))``, ``u in [0, 1]``, is re-timed by the
+monotone time scaling ``udot = exp(Q(u))`` (eq. 8), ``Q`` a Bezier polynomial of degree ``l``
+(default 31) whose ``l + 1`` control points ``c`` are the decision variables; ``uddot =
+udot^2 Q'(u)``. Along the path (eqs. 6, 9) the speed is ``v = udot |X'(u)|`` and the Cartesian
+accelerations are ``xddot = x'' udot^2 + x' uddot = exp(2Q) (x'' + x' Q')`` (same for y and for
+the heading ``theta``, eq. 15). All constraints are imposed at the ``k`` points
+:attr:`TimeScaler.u_grid` (uniform in ``u``), the paper's discretisation:
+
+- eq. (11) objective ``J = int (udot |X'| - v_target)^2 du`` (trapezoid rule on the grid), plus a
+  small smoothness term ``smoothness_weight * v_target^2 * sum_i (c_{i+1} - 2 c_i + c_{i-1})^2``
+  that only breaks ties between control polygons giving the same grid values (documented
+  deviation, default 1e-5 relative);
+- eq. (12) ``udot |X'| <= v_cap`` with ``v_cap = min(v_target, v_max)``, which is linear in ``Q``:
+  ``Q(u_j) <= log(v_cap / |X'(u_j)|)``. If the ego is already faster (``v0 > v_cap``, e.g. after a
+  velocity-obstacle scale ``s < 1``) the bound cannot hold at ``u0``; it is then relaxed to
+  ``v <= v0`` everywhere and the objective brings the speed down to ``v_target`` as fast as the
+  acceleration bounds allow (:attr:`TimeScalingResult.speed_bound` is the bound actually imposed);
+- eq. (13) at ``u0``: ``v(u0) = v0`` (``c_0 = log(v0 / |X'(0)|)``) and ``a(u0) = a0`` with
+  ``a = dv/dt = exp(2Q) (|X'| Q' + |X'|')`` (``Q'(0) = l (c_1 - c_0)`` fixed), so speed and
+  longitudinal acceleration are continuous across replans. Both are imposed exactly (after every
+  QP the two first control points are reset to the analytic values). At ``u_f`` the speed is
+  free; ``terminal_acceleration_zero=True`` also imposes ``a(u_f) = 0`` (``Q'(1)`` fixed);
+- eq. (14) ``|exp(2Q)(x'' + x'Q')| <= ax_max``, ``|exp(2Q)(y'' + y'Q')| <= ay_max`` and eq. (15)
+  ``|exp(2Q)(theta'' + theta'Q')| <= alpha_max`` (non-convex).
+
+SCP. Each iteration linearises the exponential residual of eq. (11) (Gauss-Newton) and the
+eq. (14)/(15) functions ``g(c)`` around the previous control points ``c_bar``; eq. (12) and (13)
+are linear and kept exact. An elastic variable ``sigma in [0, 1]`` (penalised by
+``penalty_weight * sigma``) multiplies the current violation so that ``c_bar`` is always a
+feasible point of the QP (rows ``g_lin(c) - sigma g(c_bar)`` in ``[-1, 1]`` and ``Q_j - sigma
+max(0, Q_bar_j - log cap_j) <= log cap_j``); a box trust region ``|c - c_bar|_inf <= Delta``
+limits the step. The step is accepted when the ratio of actual to predicted decrease of the
+exact-penalty merit ``phi = J/v_target^2 + smoothness + penalty_weight * max violation`` is at
+least 0.1; ``Delta`` is multiplied by 2 when the ratio exceeds 0.75 and the step reached the
+box, by 0.25 when it is below 0.25. Stopping: converged when an accepted step has
+``|dc|_inf <= step_tolerance`` and ``|d phi| <= objective_tolerance * (phi + 1e-6)``, or when
+the QP predicts no decrease (``<= 1e-10``), or the trust region shrinks below
+``trust_region_min``; the iteration cap is ``max_iterations`` (default 15) QP solves.
+``success`` additionally needs the grid violation of eqs. (12), (14), (15) to be at most
+``feasibility_tolerance`` (relative to the bound). Numerically infeasible problems never raise:
+they return ``success=False`` with a ``status`` and a ``reason``.
+
+QP. One OSQP instance per :class:`TimeScaler` (per ``(l, k)`` shape). ``P`` (dense upper
+triangle of the control-point block) and ``A`` are ``scipy.sparse.csc_matrix`` built once with a
+fixed sparsity pattern (explicit zeros kept); every iteration only calls ``update()`` with new
+values and bounds and warm-starts from the previous primal/dual iterate.
+
+Path input: the path derivatives ``[X, X', X'', X''']`` as a sequence of four ``(k, 2)`` arrays
+(or one ``(4, k, 2)`` array) at :attr:`TimeScaler.u_grid`, e.g.
+``CandidateSet.derivatives(u_grid)`` of :mod:`planners.primitives` for one candidate;
+:meth:`TimeScalingResult.trajectory` takes the same kind of list on any finer increasing ``u``.
+
+Frame and units: the road frame of :mod:`overtake_env.features`; SI units (m, s, rad).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from fractions import Fraction
+from functools import lru_cache
+from typing import Sequence
+
+import numpy as np
+import osqp
+from numpy.polynomial import legendre
+import scipy.sparse as sp
+
+from planners.bezier import bezier_derivative_matrix
+from planners.trajectory import TimedTrajectory
+
+__all__ = [
+    "TimeScalingConfig",
+    "TimeScalingLimits",
+    "TimeScalingResult",
+    "TimeScaler",
+    "speed_derivatives",
+    "heading_derivatives",
+    "traversal_time",
+]
+
+# Gauss-Legendre rule used for every time integral t(u) = int du / udot: exp(-Q) is smooth
+# (Q a polynomial), so 8 nodes per panel on 64 panels are exact to ~1e-12 relative.
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
+_T_PANELS = 64
+_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+           osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+
+
+# --------------------------------------------------------------------------------------------
+# Configuration
+# --------------------------------------------------------------------------------------------
+
+
+def _check_real(owner: str, name: str, value: object, lo: float, hi: float,
+                lo_open: bool = True, hi_open: bool = False) -> float:
+    rng = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{owner}.{name} must be a real number in {rng}, got {value!r}")
+    v = float(value)
+    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    if not ok:
+        raise ValueError(f"{owner}.{name} must be in {rng}, got {value!r}")
+    return v
+
+
+def _check_integer(owner: str, name: str, value: object, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise ValueError(f"{owner}.{name} must be an integer in [{lo}, {hi}], got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class TimeScalingLimits:
+    """Bounds of eqs. (12), (14), (15): speed [m/s], x/y acceleration [m/s^2], heading acceleration [rad/s^2].
+
+    Every field must be finite and in (0, 1000]. ``v_max`` is an absolute speed bound applied
+    together with eq. (12)'s ``v_target``.
+    """
+
+    v_max: float = 20.0
+    ax_max: float = 3.0
+    ay_max: float = 2.5
+    alpha_max: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("v_max", "ax_max", "ay_max", "alpha_max"):
+            object.__setattr__(self, name, _check_real("TimeScalingLimits", name, getattr(self, name), 0.0, 1000.0))
+
+
+@dataclass(frozen=True)
+class TimeScalingConfig:
+    """Shape and SCP settings of the time scaling (eqs. 8-15); ranges are checked on construction.
+
+    - ``degree`` (l): degree of the Bezier ``Q(u)``, integer in [3, 60] (paper: 31).
+    - ``n_points`` (k): grid points where eqs. (11)-(15) are discretised, integer in [8, 1000].
+    - ``max_iterations``: cap on SCP iterations (QP solves), integer in [1, 200].
+    - ``step_tolerance``: stop when ``|dc|_inf`` (log-speed units) is at most this, in (0, 1].
+    - ``objective_tolerance``: and the relative merit change is at most this, in (0, 1].
+    - ``feasibility_tolerance``: max relative violation of eqs. (12), (14), (15) at the grid
+      points for ``success``, in (0, 1].
+    - ``trust_region_initial`` / ``trust_region_min`` / ``trust_region_max``: box radius on the
+      control points (log-speed units), in (0, 10], min <= initial <= max.
+    - ``penalty_weight``: exact-penalty weight on the constraint violation, in (0, 1e6].
+    - ``smoothness_weight``: weight of the control-polygon second differences, in [0, 1].
+    - ``constraint_margin``: the grid bounds of eqs. (14), (15) are tightened by this fraction so
+      that they also hold between grid points, in [0, 0.5).
+    - ``terminal_acceleration_zero``: impose ``a(u_f) = 0`` (else the end state is free).
+    - ``osqp_eps``: OSQP absolute and relative tolerance, in (0, 1e-2].
+    - ``osqp_max_iter``: OSQP iteration cap per QP, integer in [10, 100000].
+    """
+
+    degree: int = 31
+    n_points: int = 50
+    max_iterations: int = 15
+    step_tolerance: float = 1e-3
+    objective_tolerance: float = 1e-3
+    feasibility_tolerance: float = 1e-3
+    trust_region_initial: float = 0.5
+    trust_region_min: float = 1e-4
+    trust_region_max: float = 2.0
+    penalty_weight: float = 100.0
+    smoothness_weight: float = 1e-5
+    constraint_margin: float = 0.002
+    terminal_acceleration_zero: bool = False
+    osqp_eps: float = 1e-4
+    osqp_eps_initial: float = 1e-3
+    osqp_max_iter: int = 4000
+    osqp_polish: bool = False
+    proximal_weight: float = 5.0
+    cost_scale: float = 1.0
+    proximal_decrease: float = 0.3
+    proximal_weight_slope: float = 0.0
+
+    def __post_init__(self) -> None:
+        name = "TimeScalingConfig"
+        _check_integer(name, "degree", self.degree, 3, 60)
+        _check_integer(name, "n_points", self.n_points, 8, 1000)
+        _check_integer(name, "max_iterations", self.max_iterations, 1, 200)
+        _check_integer(name, "osqp_max_iter", self.osqp_max_iter, 10, 100000)
+        for field_name, lo, hi, lo_open, hi_open in (
+            ("step_tolerance", 0.0, 1.0, True, False),
+            ("objective_tolerance", 0.0, 1.0, True, False),
+            ("feasibility_tolerance", 0.0, 1.0, True, False),
+            ("trust_region_initial", 0.0, 10.0, True, False),
+            ("trust_region_min", 0.0, 10.0, True, False),
+            ("trust_region_max", 0.0, 10.0, True, False),
+            ("penalty_weight", 0.0, 1e6, True, False),
+            ("smoothness_weight", 0.0, 1.0, False, False),
+            ("constraint_margin", 0.0, 0.5, False, True),
+            ("osqp_eps", 0.0, 1e-2, True, False),
+            ("osqp_eps_initial", 0.0, 1e-2, True, False),
+        ):
+            object.__setattr__(self, field_name,
+                               _check_real(name, field_name, getattr(self, field_name), lo, hi, lo_open, hi_open))
+        if not self.trust_region_min <= self.trust_region_initial <= self.trust_region_max:
+            raise ValueError(
+                f"{name}: need trust_region_min <= trust_region_initial <= trust_region_max, got "
+                f"{self.trust_region_min}, {self.trust_region_initial}, {self.trust_region_max}")
+        if not isinstance(self.terminal_acceleration_zero, bool):
+            raise ValueError(f"{name}.terminal_acceleration_zero must be a bool, got {self.terminal_acceleration_zero!r}")
+
+
+# --------------------------------------------------------------------------------------------
+# Path geometry (pure functions)
+# --------------------------------------------------------------------------------------------
+
+
+def speed_derivatives(dX: np.ndarray, ddX: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Parameter speed sqrt(v(u)) = |X'| of eq. (9) and its u-derivative (X'.X'')/|X'|; each (k,)."""
+    s = np.hypot(dX[..., 0], dX[..., 1])
+    return s, np.einsum("...d,...d->...", dX, ddX) / s
+
+
+def heading_derivatives(dX: np.ndarray, ddX: np.ndarray, dddX: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """theta = atan2(y', x') (eq. 10) and its u-derivatives theta', theta'' used by eq. (15); each (k,)."""
+    s2 = dX[..., 0] ** 2 + dX[..., 1] ** 2
+    cross = dX[..., 0] * ddX[..., 1] - dX[..., 1] * ddX[..., 0]
+    cross_d = dX[..., 0] * dddX[..., 1] - dX[..., 1] * dddX[..., 0]  # x'y''' - y'x''' (x''y'' terms cancel)
+    dot = np.einsum("...d,...d->...", dX, ddX)
+    dtheta = cross / s2
+    ddtheta = cross_d / s2 - 2.0 * cross * dot / s2**2
+    return np.arctan2(dX[..., 1], dX[..., 0]), dtheta, ddtheta
+
+
+def _gl_nodes(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    half = 0.5 * (b - a)
+    nodes = 0.5 * (a + b)[:, None] + half[:, None] * _GL_NODES[None, :]
+    return np.clip(nodes, 0.0, 1.0), half[:, None] * _GL_WEIGHTS[None, :]
+
+
+def traversal_time(control_points: np.ndarray, u: np.ndarray | None = None) -> np.ndarray | float:
+    """t(u) = int_0^u exp(-Q(w)) dw of eq. (8) (Gauss-Legendre per interval); T = t(1) if ``u`` is None."""
+    c = np.asarray(control_points, dtype=np.float64)
+    degree = c.shape[0] - 1
+    if u is None:
+        edges = np.linspace(0.0, 1.0, _T_PANELS + 1)
+        nodes, weights = _gl_nodes(edges[:-1], edges[1:])
+        q = bezier_derivative_matrix(degree, nodes.ravel()) @ c
+        return float(np.sum(weights.ravel() * np.exp(-q)))
+    u = np.asarray(u, dtype=np.float64)
+    edges = np.concatenate(([0.0], u))
+    nodes, weights = _gl_nodes(edges[:-1], edges[1:])
+    q = (bezier_derivative_matrix(degree, nodes.ravel()) @ c).reshape(nodes.shape)
+    return np.cumsum(np.sum(weights * np.exp(-q), axis=1))
+
+
+def _check_path(path: Sequence[np.ndarray] | np.ndarray, k: int, name: str = "path",
+                n_arrays: tuple[int, ...] = (4,)) -> np.ndarray:
+    try:
+        arr = np.asarray(path, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of (k, 2) arrays [X, X', X'', X'''] with k = {k}") from None
+    if arr.ndim != 3 or arr.shape[0] not in n_arrays or arr.shape[1:] != (k, 2):
+        raise ValueError(
+            f"{name} must have shape ({' or '.join(map(str, n_arrays))}, {k}, 2) = [X, X', X'', ...] "
+            f"each (k, 2); got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite (found NaN or inf)")
+    if np.any(np.hypot(arr[1, :, 0], arr[1, :, 1]) <= 1e-9):
+        raise ValueError(f"{name}: X'(u) must be nonzero at every sample (regular path)")
+    return arr
+
+
+def _check_scalar(name: str, value: object, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or (positive and v <= 0.0):
+        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''}, got {value!r}")
+    return v
+
+
+# --------------------------------------------------------------------------------------------
+# Result
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TimeScalingResult:
+    """Outcome of one SCP solve of eqs. (8)-(15).
+
+    ``status`` is one of ``converged``, ``max_iterations``, ``infeasible`` (grid violation above
+    tolerance after the SCP), ``start_infeasible`` (``(v0, a0)`` already violate eq. 14/15 at
+    ``u0``), ``qp_failed``. ``success`` is True only for ``converged`` with a feasible iterate;
+    ``feasible`` tells whether the returned profile meets the grid bounds regardless.
+    ``residuals`` are the max violations (>= 0, physical units) on the solve grid:
+    ``eq12_speed`` [m/s] (against ``speed_bound``), ``eq14_ax``, ``eq14_ay`` [m/s^2],
+    ``eq15_alpha`` [rad/s^2]. ``objective`` is eq. (11) on the grid [m^2/s^2].
+    """
+
+    success: bool
+    status: str
+    reason: str
+    iterations: int
+    control_points: np.ndarray
+    traversal_time: float
+    objective: float
+    residuals: dict[str, float]
+    feasible: bool
+    v_target: float
+    speed_bound: float
+    limits: TimeScalingLimits
+    u_grid: np.ndarray = field(repr=False)
+
+    @property
+    def degree(self) -> int:
+        """Degree l of Q(u)."""
+        return self.control_points.shape[0] - 1
+
+    def q(self, u: np.ndarray, order: int = 0) -> np.ndarray:
+        """Q(u) of eq. (8) or its ``order``-th u-derivative at ``u`` in [0, 1]."""
+        return bezier_derivative_matrix(self.degree, np.atleast_1d(np.asarray(u, dtype=np.float64)), order) @ self.control_points
+
+    def udot(self, u: np.ndarray) -> np.ndarray:
+        """Time-scaling function udot = exp(Q(u)), eq. (8)."""
+        return np.exp(self.q(u))
+
+    def time_at(self, u: np.ndarray) -> np.ndarray:
+        """t(u) = int_0^u du / udot, eq. (8); ``u`` increasing in [0, 1]."""
+        return traversal_time(self.control_points, np.atleast_1d(np.asarray(u, dtype=np.float64)))
+
+    def trajectory(self, u: np.ndarray, path: Sequence[np.ndarray] | np.ndarray) -> TimedTrajectory:
+        """Sample the time-scaled path (eqs. 6, 8, 9) as a TimedTrajectory at increasing ``u`` (m,).
+
+        ``path`` is ``[X, X', X'']`` or ``[X, X', X'', X''']`` each (m, 2) at ``u``. ``t`` is
+        measured from ``u = 0``; ``v = udot |X'|``, ``a = dv/dt = udot^2 |X'|' + |X'| uddot``,
+        ``yaw_rate = theta'(u) udot``, ``heading = atan2(y', x')`` (unwrapped).
+        """
+        u = np.asarray(u, dtype=np.float64)
+        if u.ndim != 1 or u.shape[0] < 2:
+            raise ValueError(f"u must be a 1-D array with at least 2 samples, got shape {u.shape}")
+        if not np.all(np.isfinite(u)) or u[0] < 0.0 or u[-1] > 1.0 or np.any(np.diff(u) <= 0.0):
+            raise ValueError("u must be finite, strictly increasing and in [0, 1]")
+        arr = _check_path(path, u.shape[0], "path", n_arrays=(3, 4))
+        X, dX, ddX = arr[0], arr[1], arr[2]
+        q = self.q(u)
+        dq = self.q(u, 1)
+        udot = np.exp(q)
+        s, ds = speed_derivatives(dX, ddX)
+        theta = np.unwrap(np.arctan2(dX[:, 1], dX[:, 0]))
+        cross = dX[:, 0] * ddX[:, 1] - dX[:, 1] * ddX[:, 0]
+        return TimedTrajectory(
+            t=self.time_at(u),
+            x=X[:, 0].copy(),
+            y=X[:, 1].copy(),
+            heading=theta,
+            v=udot * s,
+            a=udot**2 * (ds + s * dq),
+            yaw_rate=cross / s**2 * udot,
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Solver
+# --------------------------------------------------------------------------------------------
+
+
+def _csc_pattern(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row indices, column pointers and flat dense indices of a boolean pattern in CSC order."""
+    cols, rows = np.nonzero(mask.T)  # C-order over (col, row): CSC order
+    indptr = np.concatenate(([0], np.cumsum(mask.sum(axis=0)))).astype(np.int64)
+    return rows.astype(np.int64), indptr, rows * mask.shape[1] + cols
+
+
+@lru_cache(maxsize=16)
+def _legendre_to_bernstein(degree: int) -> np.ndarray:
+    """T (d+1, d+1): Bernstein control points T @ w of sum_j w_j sqrt(2j+1) P_j(2u - 1), degree d."""
+    # Exact rational arithmetic: the entries reach C(d, d/2) sqrt(2d+1) (~1e9 at d = 30), so a
+    # floating-point power-basis detour would lose most digits.
+    n = degree
+    T = np.zeros((n + 1, n + 1))
+    for j in range(n + 1):
+        power = [(-1) ** (j + i) * math.comb(j, i) * math.comb(j + i, i) for i in range(j + 1)]
+        for k in range(n + 1):
+            b = sum(Fraction(power[i] * math.comb(k, i), math.comb(n, i)) for i in range(min(j, k) + 1))
+            T[k, j] = float(b) * math.sqrt(2 * j + 1)
+    T.flags.writeable = False
+    return T
+
+
+def _legendre_matrices(degree: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(int_0^u phi, phi, phi') at ``u``, each (m, degree+1), phi_j = sqrt(2j+1) P_j(2u - 1) orthonormal on [0, 1]."""
+    n = degree + 1
+    x = 2.0 * u - 1.0
+    coeffs = np.diag(np.sqrt(2.0 * np.arange(n) + 1.0))  # column j = Legendre coefficients of phi_j
+    value = legendre.legval(x, coeffs).T
+    deriv = 2.0 * legendre.legval(x, legendre.legder(coeffs, axis=0)).T if n > 1 else np.zeros_like(value)
+    integral = 0.5 * legendre.legval(x, legendre.legint(coeffs, lbnd=-1.0, axis=0)).T  # du = dx / 2
+    return integral, value, deriv
+
+
+class TimeScaler:
+    """Reusable SCP solver of eqs. (8)-(15) for one shape (degree l, k grid points); call :meth:`solve` per replan.
+
+    QP variables. ``Q(u) = Q(0) + int_0^u Q'``, ``Q(0)`` fixed by eq. (13), and ``Q'`` (degree
+    ``l - 1``) is expanded in the orthonormal shifted Legendre basis with coefficients ``w``; the
+    result's :attr:`TimeScalingResult.control_points` are the Bezier control points of ``Q``
+    computed from ``w`` (``c_0 = Q(0)``, ``c_{i+1} = c_i + d_i / l`` with ``d`` the Bezier points
+    of ``Q'``). Why: eqs. (14)/(15) constrain ``Q'``, and both the Bernstein basis (condition
+    ~1e9 at l = 31) and the derivative of a Legendre expansion of ``Q`` (norm ~l^2) are badly
+    conditioned; with them OSQP needed 500-4000 ADMM iterations per QP. The grid is the
+    Chebyshev-Lobatto points of [0, 1], where a degree-31 polynomial is well determined by its
+    values (condition 7 at k = 50 against ~1e3 on a uniform grid), so bounds imposed at the grid
+    also hold in between; both ends are grid points, where eq. (13) acts.
+    """
+
+    def __init__(self, config: TimeScalingConfig | None = None, limits: TimeScalingLimits | None = None) -> None:
+        config = TimeScalingConfig() if config is None else config
+        limits = TimeScalingLimits() if limits is None else limits
+        if not isinstance(config, TimeScalingConfig):
+            raise TypeError(f"config must be a TimeScalingConfig, got {type(config).__name__}")
+        if not isinstance(limits, TimeScalingLimits):
+            raise TypeError(f"limits must be a TimeScalingLimits, got {type(limits).__name__}")
+        self.config = config
+        self.limits = limits
+        l, k = config.degree, config.n_points
+        nw = l  # coefficients of Q' (degree l - 1)
+        self._nw, self._k = nw, k
+        u = 0.5 * (1.0 - np.cos(np.pi * np.arange(k) / (k - 1)))
+        u[0], u[-1] = 0.0, 1.0
+        u.flags.writeable = False
+        self._u = u
+        self._Td = _legendre_to_bernstein(l - 1)
+        # Q(u_j) = Q(0) + V0 w, Q'(u_j) = V1 w.
+        self._V0, self._V1, _ = _legendre_matrices(l - 1, u)
+        du = np.diff(u)
+        wq = np.zeros(k)
+        wq[:-1] += 0.5 * du
+        wq[1:] += 0.5 * du
+        self._wq = wq  # trapezoid weights of eq. (11) on the grid
+        gl_x, gl_w = legendre.leggauss(nw)
+        _, _, phi1 = _legendre_matrices(l - 1, 0.5 * (gl_x + 1.0))
+        # smoothness_weight * int_0^1 Q''(u)^2 du, exact by the Gauss rule.
+        self._S = config.smoothness_weight * (phi1.T @ (0.5 * gl_w[:, None] * phi1))
+        edges = np.linspace(0.0, 1.0, _T_PANELS + 1)
+        nodes, weights = _gl_nodes(edges[:-1], edges[1:])
+        self._VT = _legendre_matrices(l - 1, nodes.ravel())[0]
+        self._wT = weights.ravel()
+
+        # eq. (13) rows on w: Q'(0) and optionally Q'(1); Q(0) is a constant of the expansion.
+        n_eq = 2 if config.terminal_acceleration_zero else 1
+        self._n_eq = n_eq
+        self._E = np.stack([self._V1[0], self._V1[-1]])[:n_eq]
+        self._E_pinv = np.linalg.pinv(self._E)
+        # Initial guess: least-squares fit of a target log(udot) under the eq. (13) equalities;
+        # the KKT matrix depends only on the shape, so it is inverted once.
+        H = 2.0 * (self._V0.T @ (wq[:, None] * self._V0) + self._S)
+        kkt = np.block([[H, self._E.T], [self._E, np.zeros((n_eq, n_eq))]])
+        kinv = np.linalg.inv(kkt)
+        self._fit_y = kinv[:nw, :nw] @ (2.0 * self._V0.T * wq)  # w = fit_y @ (y - Q(0)) + fit_e @ e
+        self._fit_e = kinv[:nw, nw:]
+
+        # QP over x = [w (l), Qg (k), Dg (k), sigma]: Qg = Q(u_j) and Dg = Q'(u_j) are lifted
+        # variables tied to w by 2k equality rows, so each eq. (12)/(14)/(15) row has 2-3
+        # nonzeros instead of l. Rows: n_eq eq. (13) | k Qg - V0 w = Q(0) | k Dg - V1 w = 0 |
+        # k eq. (12) merged with the trust region (both bound Q(u_j)) | 3k upper and 3k lower
+        # sides of eqs. (14)/(15) (x, y, theta) | 1 sigma.
+        iq, idq, isg = nw, nw + k, nw + 2 * k
+        self._iq, self._idq, self._isg = iq, idq, isg
+        nx = nw + 2 * k + 1
+        r0 = n_eq
+        self._rows_lift_q = slice(r0, r0 + k)
+        self._rows_lift_d = slice(r0 + k, r0 + 2 * k)
+        self._rows_speed = slice(r0 + 2 * k, r0 + 3 * k)
+        self._rows_up = slice(r0 + 3 * k, r0 + 6 * k)
+        self._rows_lo = slice(r0 + 6 * k, r0 + 9 * k)
+        self._row_sigma = r0 + 9 * k
+        m = self._row_sigma + 1
+        A = np.zeros((m, nx))
+        mask = np.zeros((m, nx), dtype=bool)
+        eye = np.eye(k)
+        A[0, idq] = 1.0  # Q'(0)
+        if n_eq == 2:
+            A[1, idq + k - 1] = 1.0  # Q'(1)
+        A[self._rows_lift_q, iq : iq + k] = eye
+        A[self._rows_lift_q, :nw] = -self._V0
+        A[self._rows_lift_d, idq : idq + k] = eye
+        A[self._rows_lift_d, :nw] = -self._V1
+        mask[A != 0.0] = True
+        mask[self._rows_lift_q, :nw] = True
+        mask[self._rows_lift_d, :nw] = True
+        A[self._rows_speed, iq : iq + k] = eye
+        mask[self._rows_speed, iq : iq + k] = eye.astype(bool)
+        mask[self._rows_speed, isg] = True
+        blk = np.tile(eye, (3, 1))  # row (constraint i, grid point j) -> grid point j
+        for rows in (self._rows_up, self._rows_lo):
+            mask[rows, iq : iq + k] = blk.astype(bool)
+            mask[rows, idq : idq + k] = blk.astype(bool)
+            mask[rows, isg] = True
+            A[rows, iq : iq + k] = 2.0 * blk
+        A[self._row_sigma, isg] = 1.0
+        mask[self._row_sigma, isg] = True
+        a_rows, a_ptr, self._a_flat = _csc_pattern(mask)
+        self._A = A
+        self._blk = blk
+        pmask = np.zeros((nx, nx), dtype=bool)
+        pmask[:nw, :nw] = np.triu(np.ones((nw, nw), dtype=bool))
+        pmask[iq : iq + k, iq : iq + k] = eye.astype(bool)
+        pmask[isg, isg] = True
+        p_rows, p_ptr, self._p_flat = _csc_pattern(pmask)
+        # OSQP's absolute dual tolerance is compared with the cost gradient, so the cost (eq. 11
+        # normalised by v_target^2, grid weights ~1/k) is multiplied by k to get O(1) entries.
+        self._fs = float(k) * config.cost_scale
+        P = np.zeros((nx, nx))
+        P[isg, isg] = 1e-8  # keeps the sigma column strictly convex
+        P[:nw, :nw] = 2.0 * self._fs * self._S
+        P[iq : iq + k, iq : iq + k] = np.diag(2.0 * self._fs * wq)
+        self._P = P
+        self._m, self._nx = m, nx
+        self._lo = np.zeros(m)
+        self._hi = np.zeros(m)
+        self._lo[self._row_sigma], self._hi[self._row_sigma] = 0.0, 1.0
+        self._lo[self._rows_up] = self._lo[self._rows_lo] = -np.inf
+        self._hi[self._rows_up] = self._hi[self._rows_lo] = 1.0
+        self._lo[self._rows_speed], self._hi[self._rows_speed] = -1.0, 1.0
+        P_csc = sp.csc_matrix((P.ravel()[self._p_flat], p_rows, p_ptr), shape=(nx, nx))
+        A_csc = sp.csc_matrix((A.ravel()[self._a_flat], a_rows, a_ptr), shape=(m, nx))
+        self._solver = osqp.OSQP()
+        self._solver.setup(P_csc, np.zeros(nx), A_csc, self._lo.copy(), self._hi.copy(),
+                           eps_abs=config.osqp_eps, eps_rel=config.osqp_eps, max_iter=config.osqp_max_iter,
+                           polishing=config.osqp_polish, warm_starting=True, verbose=False)
+
+    @property
+    def u_grid(self) -> np.ndarray:
+        """The k path parameters u_j (Chebyshev-Lobatto points of [0, 1]) where eqs. (11)-(15) are discretised."""
+        return self._u
+
+    # ---- pieces of the merit function ------------------------------------------------------
+
+    def _constraint_values(self, w: np.ndarray, geo: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised eq. (14)/(15) values g (3, k) (|g| <= 1 is feasible) and Q (k,) at the grid."""
+        Q = geo["q0"] + self._V0 @ w
+        g = np.exp(2.0 * Q) * geo["inv_lim"][:, None] * (geo["p"] + geo["qd"] * (self._V1 @ w))
+        return g, Q
+
+    def _merit(self, w: np.ndarray, geo: dict) -> tuple[float, float]:
+        """Exact-penalty merit phi and the max relative violation of eqs. (12), (14), (15)."""
+        g, Q = self._constraint_values(w, geo)
+        r = geo["s_over_vt"] * np.exp(Q) - 1.0
+        obj = float(self._wq @ (r * r)) + float(w @ self._S @ w)
+        viol = max(float(np.max(np.abs(g))) - 1.0, float(np.max(Q - geo["log_cap"])), 0.0)
+        return obj + self.config.penalty_weight * viol, viol
+
+    # ---- main entry -------------------------------------------------------------------------
+
+    def solve(self, path: Sequence[np.ndarray] | np.ndarray, *, v0: float, a0: float, v_target: float,
+              limits: TimeScalingLimits | None = None) -> TimeScalingResult:
+        """Time-scale ``path`` ([X, X', X'', X'''] at :attr:`u_grid`) by SCP on eqs. (8)-(15).
+
+        ``v0`` [m/s] > 0 and ``a0`` [m/s^2] are the ego's current speed and longitudinal
+        acceleration (eq. 13), ``v_target`` > 0 the speed of eqs. (11)-(12), e.g. ``s *
+        v_current``. ``limits`` overrides the scaler's limits for this call.
+        """
+        cfg = self.config
+        limits = self.limits if limits is None else limits
+        if not isinstance(limits, TimeScalingLimits):
+            raise TypeError(f"limits must be a TimeScalingLimits, got {type(limits).__name__}")
+        v0 = _check_scalar("v0", v0, positive=True)
+        a0 = _check_scalar("a0", a0)
+        v_target = _check_scalar("v_target", v_target, positive=True)
+        arr = _check_path(path, self._k)
+        dX, ddX, dddX = arr[1], arr[2], arr[3]
+        k, nw = self._k, self._nw
+        V0, V1, wq = self._V0, self._V1, self._wq
+
+        s, ds = speed_derivatives(dX, ddX)
+        _, dth, ddth = heading_derivatives(dX, ddX, dddX)
+        v_cap = min(v_target, limits.v_max)
+        speed_bound = max(v_cap, v0)  # see module docstring: eq. (12) cannot hold at u0 if v0 > v_cap
+        lim = np.array([limits.ax_max, limits.ay_max, limits.alpha_max])
+        # eq. (13): Q(0) and Q'(0) from (v0, a0); optional Q'(1) for a(u_f) = 0.
+        q0 = math.log(v0 / s[0])
+        dq0 = (a0 * math.exp(-2.0 * q0) - ds[0]) / s[0]
+        dqf = -ds[-1] / s[-1]
+        bc = np.array([dq0, dqf])[: self._n_eq]
+        geo = {
+            "q0": q0,
+            "p": np.stack([ddX[:, 0], ddX[:, 1], ddth]),
+            "qd": np.stack([dX[:, 0], dX[:, 1], dth]),
+            "inv_lim": 1.0 / lim,
+            "s_over_vt": s / v_target,
+            "log_cap": np.log(speed_bound / s),
+        }
+        # Constant-speed v0 profile, the least-squares best fit under eq. (13) (exact at u0).
+        w = self._fit_y @ (math.log(v0) - np.log(s) - q0) + self._fit_e @ bc
+
+        start_g = math.exp(2.0 * q0) * (geo["p"][:, 0] + geo["qd"][:, 0] * dq0) / lim
+        if np.max(np.abs(start_g)) > 1.0 + cfg.feasibility_tolerance:
+            names = ("ax", "ay", "alpha")
+            worst = int(np.argmax(np.abs(start_g)))
+            reason = (f"start state (v0={v0:.3f} m/s, a0={a0:.3f} m/s^2) violates eq. (14)/(15) at u0: "
+                      f"|{names[worst]}| = {abs(start_g[worst]) * lim[worst]:.3f} > {lim[worst]:.3f}")
+            return self._result(w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", reason,
+                                converged=False)
+
+        lo, hi, A, P = self._lo, self._hi, self._A, self._P
+        iq, idq, isg, fs = self._iq, self._idq, self._isg, self._fs
+        lo[: self._n_eq] = hi[: self._n_eq] = bc
+        lo[self._rows_lift_q] = hi[self._rows_lift_q] = q0
+        mu = cfg.penalty_weight
+        ba = 1.0 - cfg.constraint_margin  # grid bound of the QP rows of eqs. (14)/(15)
+        log_cap = geo["log_cap"]
+        log_cap_qp = log_cap + math.log1p(-cfg.constraint_margin)  # same margin on eq. (12)
+        relax = cfg.constraint_margin + 0.5 * cfg.feasibility_tolerance
+        p_acc, qd_acc, inv_lim = geo["p"], geo["qd"], geo["inv_lim"][:, None]
+        rows_up, rows_lo, rows_speed = self._rows_up, self._rows_lo, self._rows_speed
+        acc_cols = slice(idq, idq + k)
+        q_cols = slice(iq, iq + k)
+        diag_q = np.arange(iq, iq + k)
+        q_vec = np.zeros(self._nx)
+        S = self._S
+        blk = self._blk
+
+        phi, viol = self._merit(w, geo)
+        delta = cfg.trust_region_initial
+        lam = cfg.proximal_weight
+        lam_w = cfg.proximal_weight_slope
+        diag_w = np.arange(nw)
+        S_diag = np.diag(S).copy()
+        eps = cfg.osqp_eps_initial
+        self._solver.update_settings(eps_abs=eps, eps_rel=eps)
+        warm_x = np.concatenate((w, q0 + V0 @ w, V1 @ w, [0.0]))
+        warm_y = np.zeros(self._m)
+        status, reason, converged = "max_iterations", f"no convergence within {cfg.max_iterations} SCP iterations", False
+
+        def tighten() -> bool:
+            """Inexact SCP: early QPs are solved loosely; tighten OSQP before claiming convergence."""
+            nonlocal eps
+            if eps <= cfg.osqp_eps:
+                return False
+            eps = max(eps * 0.1, cfg.osqp_eps)
+            self._solver.update_settings(eps_abs=eps, eps_rel=eps)
+            return True
+
+        it = 0
+        for it in range(1, cfg.max_iterations + 1):
+            # Convex restriction of eqs. (14)/(15) at the current point (convex-concave
+            # procedure): with L = lim exp(-2Q) the exact constraint is |p + q Q'| <= L, linear
+            # in Q' with a convex right side in Q; its tangent at Q_bar under-estimates it, so
+            # every QP point with sigma = 0 satisfies the true eqs. (14)/(15) at the grid.
+            # Rows divided by L_bar: +-(p + q Q') / L_bar + 2 (Q - Q_bar) <= ba.
+            Q = q0 + V0 @ w
+            scale = np.exp(2.0 * Q) * inv_lim  # 1 / L_bar, (3, k)
+            g = scale * (p_acc + qd_acc * (V1 @ w))  # current normalised values, (3, k)
+            coef = (scale * qd_acc).reshape(3 * k, 1) * blk
+            A[rows_up, acc_cols] = coef
+            A[rows_lo, acc_cols] = -coef
+            base = ba + 2.0 * Q
+            hi[rows_up] = (base - scale * p_acc).ravel()
+            hi[rows_lo] = (base + scale * p_acc).ravel()
+            # Excess of the current point over the QP bounds. Up to `relax` (the grid margin, at
+            # least 10 OSQP tolerances) it is only QP round-off, and the bound is moved to the
+            # current point; beyond it the elastic sigma takes it (at sigma = 1 the current
+            # point satisfies every row) at a cost. A sigma column with a cost but (near-)zero
+            # entries would spoil OSQP's scaling (measured: 10x more ADMM iterations).
+            ex_up = np.maximum(g - ba, 0.0).ravel()
+            ex_lo = np.maximum(-g - ba, 0.0).ravel()
+            ex_speed = np.maximum(Q - log_cap_qp, 0.0)
+            hi[rows_up] += np.minimum(ex_up, relax)
+            hi[rows_lo] += np.minimum(ex_lo, relax)
+            ex_up, ex_lo, ex_speed = (np.maximum(e - relax, 0.0) for e in (ex_up, ex_lo, ex_speed))
+            A[rows_up, isg] = -ex_up
+            A[rows_lo, isg] = -ex_lo
+            A[rows_speed, isg] = -ex_speed
+            q_vec[isg] = fs * mu if (ex_up.any() or ex_lo.any() or ex_speed.any()) else 0.0
+            lo[rows_speed] = Q - delta
+            hi[rows_speed] = np.maximum(np.minimum(Q + delta, log_cap_qp), np.minimum(Q, log_cap_qp + relax))
+            bbar = geo["s_over_vt"] * np.exp(Q)  # Gauss-Newton: r = bbar (1 + Q - Q_bar) - 1
+            h = bbar * (1.0 - Q) - 1.0
+            # Proximal (Levenberg-Marquardt) term lam * mean_j (Q_j - Q_bar_j)^2: damps the step
+            # like the trust region and makes the QP better conditioned for ADMM.
+            P[diag_q, diag_q] = 2.0 * fs * wq * bbar * bbar + 2.0 * lam
+            q_vec[q_cols] = 2.0 * fs * wq * bbar * h - 2.0 * lam * Q
+            P[diag_w, diag_w] = 2.0 * fs * (S_diag + lam_w)
+            q_vec[:nw] = -2.0 * fs * lam_w * w
+            self._solver.update(q=q_vec, l=lo, u=hi, Px=P.ravel()[self._p_flat], Ax=A.ravel()[self._a_flat])
+            self._solver.warm_start(x=warm_x, y=warm_y)
+            res = self._solver.solve(raise_error=False)
+            x = res.x
+            if res.info.status_val not in _SOLVED or x is None or not np.all(np.isfinite(x)):
+                delta *= 0.25
+                tighten()
+                if delta < cfg.trust_region_min:
+                    status, reason = "qp_failed", f"OSQP failed ({res.info.status}) and the trust region collapsed"
+                    break
+                continue
+            w_qp = x[:nw] + self._E_pinv @ (bc - self._E @ x[:nw])  # eq. (13) exactly, not to OSQP tolerance
+            dw = w_qp - w
+            dQ = V0 @ dw
+            g_step = scale * qd_acc * (V1 @ dw)
+            step = float(np.max(np.abs(dQ)))
+            # Backtracking along the QP step on the exact-penalty merit; the convex model's
+            # prediction uses the violation of the convex restriction (an upper bound).
+            accepted = False
+            for t in (1.0, 0.5, 0.25):
+                r_lin = bbar * (1.0 + t * dQ) - 1.0
+                w_t = w + t * dw
+                viol_lin = max(float(np.max(np.abs(g + t * g_step) + 2.0 * t * dQ)) - 1.0,
+                               float(np.max(Q + t * dQ - log_cap)), 0.0)
+                predicted = phi - (float(wq @ (r_lin * r_lin)) + float(w_t @ S @ w_t) + mu * viol_lin)
+                if predicted <= 1e-9 + 1e-6 * phi:
+                    break
+                phi_t, viol_t = self._merit(w_t, geo)
+                ratio = (phi - phi_t) / predicted
+                if ratio >= 0.1:
+                    accepted = True
+                    break
+            if not accepted:
+                if predicted <= 1e-9 + 1e-6 * phi and t == 1.0 and not tighten():
+                    converged = True  # the exact QP predicts no decrease: stationary point
+                    break
+                delta *= 0.25
+                lam = max(lam * 4.0, 1e-3)
+                lam_w = max(lam_w * 4.0, 1e-6)
+                tighten()
+                if delta < cfg.trust_region_min:
+                    converged = eps <= cfg.osqp_eps  # no decrease possible at this resolution
+                    break
+                continue
+            dphi = phi - phi_t
+            w, phi, viol = w_t, phi_t, viol_t
+            warm_x, warm_y = (x, res.y) if t == 1.0 else (np.concatenate((w, q0 + V0 @ w, V1 @ w, [0.0])), res.y)
+            if t < 1.0 or ratio < 0.25:
+                delta = max(0.25 * delta, t * step)
+                lam = max(lam * 4.0, 1e-3)
+                lam_w = max(lam_w * 4.0, 1e-6)
+            elif ratio > 0.75:
+                lam *= cfg.proximal_decrease
+                lam_w *= cfg.proximal_decrease
+                if step >= 0.99 * delta:
+                    delta = min(2.0 * delta, cfg.trust_region_max)
+            if t * step <= cfg.step_tolerance and abs(dphi) <= cfg.objective_tolerance * (phi + 1e-6):
+                if not tighten():
+                    converged = True
+                    break
+        return self._result(w, geo, lim, v_target, speed_bound, limits, it, status, reason, converged)
+
+    def _control_points(self, w: np.ndarray, q0: float) -> np.ndarray:
+        """Bezier control points of Q (degree l) from Q(0) and the Legendre coefficients of Q'."""
+        d = self._Td @ w  # Bezier points of Q' (degree l - 1)
+        return q0 + np.concatenate(([0.0], np.cumsum(d) / self.config.degree))
+
+    def _result(self, w: np.ndarray, geo: dict, lim: np.ndarray, v_target: float, speed_bound: float,
+                limits: TimeScalingLimits, iterations: int, status: str, reason: str,
+                converged: bool) -> TimeScalingResult:
+        g, Q = self._constraint_values(w, geo)
+        v = geo["s_over_vt"] * v_target * np.exp(Q)
+        excess = np.max(np.abs(g), axis=1) * lim - lim
+        residuals = {
+            "eq12_speed": max(float(np.max(v - speed_bound)), 0.0),
+            "eq14_ax": max(float(excess[0]), 0.0),
+            "eq14_ay": max(float(excess[1]), 0.0),
+            "eq15_alpha": max(float(excess[2]), 0.0),
+        }
+        rel = max(float(np.max(np.abs(g))) - 1.0, float(np.max(v / speed_bound)) - 1.0, 0.0)
+        feasible = rel <= self.config.feasibility_tolerance
+        if converged:
+            if feasible:
+                status, reason = "converged", ""
+            else:
+                status = "infeasible"
+                reason = (f"SCP stopped with a max relative violation of eqs. (12)/(14)/(15) of {rel:.3g} "
+                          f"(> feasibility_tolerance {self.config.feasibility_tolerance}): the path cannot be "
+                          f"driven from v0 within the limits")
+        elif status == "max_iterations" and not feasible:
+            reason += f"; last iterate violates the bounds by {rel:.3g} (relative)"
+        r = v - v_target
+        c = self._control_points(w, geo["q0"])
+        c.flags.writeable = False
+        return TimeScalingResult(
+            success=bool(converged and feasible),
+            status=status,
+            reason=reason,
+            iterations=iterations,
+            control_points=c,
+            traversal_time=float(self._wT @ np.exp(-(geo["q0"] + self._VT @ w))),
+            objective=float(self._wq @ (r * r)),
+            residuals=residuals,
+            feasible=bool(feasible),
+            v_target=v_target,
+            speed_bound=speed_bound,
+            limits=limits,
+            u_grid=self._u,
+        )

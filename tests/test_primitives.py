@@ -1,0 +1,467 @@
+"""Tests of planners.primitives: the perturbed 3-segment quintic Bezier candidates (section III-A)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from planners.bezier import bezier_evaluate
+from planners.primitives import (
+    LANE_KEEP,
+    OVERTAKE,
+    CandidateSet,
+    PrimitiveConfig,
+    bicycle_course_curvature,
+    candidate_family,
+    class_members,
+    class_of,
+    lane_keeping_candidate,
+    n_classes,
+    overtaking_candidates,
+)
+from planners.trajectory import EgoState
+
+LANE_WIDTH = 4.0
+Y_LANE, Y_PASS = 0.0, 4.0  # lane 0 and lane 1 centres (highway-env: lane i at y = 4 i)
+PASS_LENGTH = 60.0
+
+STRAIGHT = EgoState(x=0.0, y=0.0, heading=0.0, speed=15.0)
+_course, _kappa = bicycle_course_curvature(0.03, 0.06)
+TURNING = EgoState(x=123.4, y=0.6, heading=_course, speed=13.0, curvature=_kappa)
+TURNING_AWAY = EgoState(x=-50.0, y=-0.3, heading=-0.03, speed=12.0, curvature=-0.004)
+EGOS = [STRAIGHT, TURNING, TURNING_AWAY]
+
+
+def _family(
+    ego: EgoState = STRAIGHT, config: PrimitiveConfig | None = None, pass_length: float = PASS_LENGTH
+) -> CandidateSet:
+    return candidate_family(ego, Y_LANE, Y_PASS, pass_length, config or PrimitiveConfig())
+
+
+def _segment_values(cands: CandidateSet, segment: int, tau: float, order: int) -> np.ndarray:
+    """d^order X / du^order at local tau of one segment, straight from eq. (1)."""
+    return bezier_evaluate(cands.control_points[:, segment], np.array([tau]), order)[:, 0] * 3.0**order
+
+
+# ----------------------------------------------------------------------------------------------
+# Geometry of each candidate
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("ego", EGOS)
+@pytest.mark.parametrize("pass_length", [3.0, 20.0, 60.0, 150.0])
+def test_c2_continuity_at_joints(ego: EgoState, pass_length: float) -> None:
+    fam = _family(ego, pass_length=pass_length)
+    for joint in (1, 2):
+        for order in range(3):
+            left = _segment_values(fam, joint - 1, 1.0, order)
+            right = _segment_values(fam, joint, 0.0, order)
+            scale = np.maximum(np.abs(left).max(axis=1, keepdims=True), 1.0)
+            np.testing.assert_allclose(left / scale, right / scale, rtol=0, atol=1e-9)
+        # and not trivially: the third derivative is allowed to jump, it must not be compared
+
+
+@pytest.mark.parametrize("ego", EGOS)
+def test_derivatives_continuous_through_joints_in_global_u(ego: EgoState) -> None:
+    fam = _family(ego)
+    eps = 1e-7
+    for joint in (1.0 / 3.0, 2.0 / 3.0):
+        left = fam.derivatives(np.array([joint - eps]), 2)
+        right = fam.derivatives(np.array([joint + eps]), 2)
+        for order in range(3):
+            scale = np.abs(left[order]).max() + 1.0
+            # an O(eps) drift is expected from the next derivative order
+            np.testing.assert_allclose(left[order], right[order], rtol=0, atol=1e-4 * scale)
+
+
+@pytest.mark.parametrize("ego", EGOS)
+def test_start_matches_ego_pose_heading_curvature(ego: EgoState) -> None:
+    fam = _family(ego)
+    x, d1 = fam.derivatives(np.array([0.0]), 1)
+    np.testing.assert_allclose(x[:, 0], np.broadcast_to([ego.x, ego.y], (len(fam), 2)), atol=1e-9)
+    heading, curvature = fam.heading_curvature(np.array([0.0]))
+    np.testing.assert_allclose(heading[:, 0], ego.heading, atol=1e-12)
+    np.testing.assert_allclose(curvature[:, 0], ego.curvature, atol=1e-12)
+    # |X'(0)| is 3x the chord of the first segment: proportional to its length, never degenerate
+    chord = np.linalg.norm(fam.control_points[:, 0, -1] - fam.control_points[:, 0, 0], axis=-1)
+    np.testing.assert_allclose(np.linalg.norm(d1[:, 0], axis=-1), 3.0 * chord, rtol=1e-12)
+
+
+@pytest.mark.parametrize("ego", EGOS)
+def test_joint_and_end_states_parallel_to_road_in_target_lanes(ego: EgoState) -> None:
+    config = PrimitiveConfig()
+    y_return = 8.0  # a return lane other than the start lane is allowed
+    cands = overtaking_candidates(ego, Y_PASS, y_return, PASS_LENGTH, config)
+    u = np.array([1.0 / 3.0, 2.0 / 3.0, 1.0])
+    (x,) = cands.derivatives(u, 0)
+    heading, curvature = cands.heading_curvature(u)
+    np.testing.assert_allclose(heading, 0.0, atol=1e-12)
+    np.testing.assert_allclose(curvature, 0.0, atol=1e-12)
+    y_leg = Y_PASS + config.lateral_offsets()[cands.lateral_index]
+    np.testing.assert_allclose(x[:, 0, 1], y_leg, atol=1e-12)
+    np.testing.assert_allclose(x[:, 1, 1], y_leg, atol=1e-12)
+    np.testing.assert_allclose(x[:, 2, 1], y_return, atol=1e-12)
+    lane_change = config.lane_change_lengths()[cands.longitudinal_index]
+    np.testing.assert_allclose(x[:, 0, 0] - ego.x, lane_change, atol=1e-9)
+    np.testing.assert_allclose(x[:, 1, 0] - x[:, 0, 0], PASS_LENGTH, atol=1e-9)
+    np.testing.assert_allclose(x[:, 2, 0] - x[:, 1, 0], lane_change, atol=1e-9)
+
+
+@pytest.mark.parametrize("ratio", np.geomspace(0.01, 5.0, 25))
+def test_paths_always_move_forward(ratio: float) -> None:
+    """dx/du > 0 everywhere (no cusp, no reversal) for any pass-leg / lane-change ratio."""
+    config = PrimitiveConfig(P=2, Q=2, lane_change_length_range=(40.0, 70.0))
+    for ego in EGOS:
+        fam = candidate_family(ego, Y_LANE, Y_PASS, ratio * 40.0, config)
+        d1 = fam.derivatives(np.linspace(0.0, 1.0, 1501), 1)[1]
+        assert d1[..., 0].min() > 0.0
+
+
+def test_no_lateral_overshoot_from_a_centred_start() -> None:
+    config = PrimitiveConfig()
+    fam = _family(STRAIGHT, config)
+    (x,) = fam.derivatives(np.linspace(0.0, 1.0, 3001), 0)
+    lo = min(Y_LANE, Y_PASS - config.lateral_span / 2)
+    hi = max(Y_LANE, Y_PASS + config.lateral_span / 2)
+    assert x[..., 1].min() >= lo - 1e-9 and x[..., 1].max() <= hi + 1e-9
+
+
+@pytest.mark.parametrize("ego", EGOS)
+def test_candidates_stay_on_the_two_lane_road(ego: EgoState) -> None:
+    # Road edges at y = -2 and y = 6; the 2 m wide ego must keep its centre within [-1, 5].
+    fam = _family(ego)
+    (x,) = fam.derivatives(np.linspace(0.0, 1.0, 3001), 0)
+    assert x[..., 1].min() >= -1.0 and x[..., 1].max() <= 5.0
+
+
+def test_candidates_are_distinct() -> None:
+    fam = _family(TURNING)
+    (x,) = fam.derivatives(np.linspace(0.0, 1.0, 61), 0)
+    flat = x.reshape(len(fam), -1)
+    gaps = np.linalg.norm(flat[:, None] - flat[None], axis=-1)
+    np.fill_diagonal(gaps, np.inf)
+    assert gaps.min() > 0.1
+
+
+def test_default_candidates_are_drivable_at_15_mps() -> None:
+    """Peak lateral acceleration |kappa| v^2 <= 4 m/s^2 at v = 15 m/s (section IV: 12-15 m/s)."""
+    u = np.linspace(0.0, 1.0, 6001)
+    for pass_length in (10.0, 30.0, 60.0, 100.0):
+        _, kappa = _family(STRAIGHT, pass_length=pass_length).heading_curvature(u)
+        peak = np.abs(kappa).max() * 15.0**2
+        assert peak <= 4.0, (pass_length, peak)
+
+
+# ----------------------------------------------------------------------------------------------
+# Derivatives, heading and curvature against finite differences
+# ----------------------------------------------------------------------------------------------
+
+
+def test_global_derivatives_match_finite_differences() -> None:
+    fam = _family(TURNING)
+    u = np.concatenate([np.linspace(0.02, 0.31, 7), np.linspace(0.36, 0.64, 7), np.linspace(0.69, 0.98, 7)])
+    h = 1e-5
+    derivs = fam.derivatives(u, 3)
+    minus = fam.derivatives(u - h, 2)
+    plus = fam.derivatives(u + h, 2)
+    for order in (1, 2, 3):
+        fd = (plus[order - 1] - minus[order - 1]) / (2 * h)
+        scale = np.abs(derivs[order]).max()
+        np.testing.assert_allclose(derivs[order], fd, rtol=0, atol=1e-5 * scale)
+
+
+def test_per_candidate_u_rows_equal_shared_u() -> None:
+    fam = _family(TURNING)
+    rows = np.sort(np.random.default_rng(3).random((len(fam), 17)), axis=1)
+    per_row = fam.derivatives(rows, 3)
+    for n in (0, 5, 80):
+        shared = fam.derivatives(rows[n], 3)
+        for a, b in zip(per_row, shared):
+            np.testing.assert_allclose(a[n], b[n], rtol=1e-12, atol=1e-9)
+
+
+def test_heading_matches_atan2_of_finite_differences() -> None:
+    fam = _family(TURNING)
+    u = np.linspace(0.01, 0.99, 50)
+    h = 1e-6
+    heading, _ = fam.heading_curvature(u)
+    (xp,) = fam.derivatives(u + h, 0)
+    (xm,) = fam.derivatives(u - h, 0)
+    delta = xp - xm
+    np.testing.assert_allclose(heading, np.arctan2(delta[..., 1], delta[..., 0]), atol=1e-7)
+
+
+def test_curvature_matches_heading_change_per_arc_length() -> None:
+    fam = _family(TURNING)
+    u = np.linspace(0.01, 0.99, 40)
+    h = 1e-5
+    _, kappa = fam.heading_curvature(u)
+    hp, _ = fam.heading_curvature(u + h)
+    hm, _ = fam.heading_curvature(u - h)
+    speed = np.linalg.norm(fam.derivatives(u, 1)[1], axis=-1)  # ds/du
+    np.testing.assert_allclose(kappa, (hp - hm) / (2 * h) / speed, atol=1e-7)
+
+
+# ----------------------------------------------------------------------------------------------
+# Perturbation grid, ordering and classes
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("p", "q", "total"), [(4, 5, 21), (5, 8, 41), (6, 10, 61), (8, 10, 81)])
+def test_family_sizes_match_table_one(p: int, q: int, total: int) -> None:
+    config = PrimitiveConfig(P=p, Q=q)
+    assert config.n_family == total
+    fam = _family(config=config)
+    assert len(fam) == total and fam.control_points.shape == (total, 3, 6, 2)
+
+
+def test_index_ordering_p_times_q_plus_q() -> None:
+    config = PrimitiveConfig(P=5, Q=8)
+    cands = overtaking_candidates(STRAIGHT, Y_PASS, Y_LANE, PASS_LENGTH, config)
+    j = np.arange(config.n_overtaking)
+    np.testing.assert_array_equal(cands.lateral_index, j // config.Q)
+    np.testing.assert_array_equal(cands.longitudinal_index, j % config.Q)
+    assert np.all(cands.kind == OVERTAKE)
+
+
+def test_family_puts_lane_keeping_first() -> None:
+    config = PrimitiveConfig(P=4, Q=5)
+    fam = _family(TURNING, config)
+    over = overtaking_candidates(TURNING, Y_PASS, Y_LANE, PASS_LENGTH, config)
+    assert fam.kind[0] == LANE_KEEP and np.all(fam.kind[1:] == OVERTAKE)
+    assert fam.lateral_index[0] == -1 and fam.longitudinal_index[0] == -1
+    np.testing.assert_allclose(fam.control_points[1:], over.control_points, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(fam.lateral_index[1:], over.lateral_index)
+    keep = lane_keeping_candidate(TURNING, Y_LANE, 2 * 70.0 + PASS_LENGTH)
+    np.testing.assert_allclose(fam.control_points[0], keep.control_points[0], atol=1e-12)
+
+
+def test_perturbations_are_uniform() -> None:
+    config = PrimitiveConfig(P=6, Q=10, lateral_span=1.2, lane_change_length_range=(35.0, 80.0))
+    offsets = config.lateral_offsets()
+    lengths = config.lane_change_lengths()
+    np.testing.assert_allclose(np.diff(offsets), 1.2 / 5)
+    np.testing.assert_allclose([offsets[0], offsets[-1]], [-0.6, 0.6])
+    np.testing.assert_allclose(np.diff(lengths), 45.0 / 9)
+    np.testing.assert_allclose([lengths[0], lengths[-1]], [35.0, 80.0])
+    # and the generated joints realise them
+    cands = overtaking_candidates(STRAIGHT, Y_PASS, Y_LANE, PASS_LENGTH, config)
+    first_joint = cands.control_points[:, 0, -1]
+    np.testing.assert_allclose(np.unique(first_joint[:, 1].round(9)), Y_PASS + offsets)
+    np.testing.assert_allclose(np.unique(first_joint[:, 0].round(9)), lengths)
+    np.testing.assert_array_equal(PrimitiveConfig(P=1, Q=1).lateral_offsets(), [0.0])
+
+
+def test_class_helpers_partition_adjacent_indices() -> None:
+    n = 80
+    for m in (1, 3, 5, 10, 80):
+        classes = class_of(np.arange(n), m)
+        np.testing.assert_array_equal(classes, np.arange(n) // m)
+        members = [class_members(c, m, n) for c in range(n_classes(m, n))]
+        np.testing.assert_array_equal(np.concatenate(members), np.arange(n))
+        for c, mem in enumerate(members):
+            assert np.all(class_of(mem, m) == c) and np.all(np.diff(mem) == 1)
+    assert n_classes(3, 80) == 27 and len(class_members(26, 3, 80)) == 2
+    assert class_of(7, 5) == 1 and isinstance(class_of(7, 5), int)
+
+
+def test_class_helpers_reject_bad_input() -> None:
+    with pytest.raises(ValueError, match="class c"):
+        class_members(16, 5, 80)
+    with pytest.raises(ValueError, match="class c"):
+        class_members(-1, 5, 80)
+    with pytest.raises(ValueError, match="m"):
+        class_of(3, 0)
+    with pytest.raises(ValueError, match="index"):
+        class_of(-1, 4)
+    with pytest.raises(TypeError, match="index"):
+        class_of(np.array([1.5]), 4)
+    with pytest.raises(ValueError, match="n_candidates"):
+        n_classes(4, 0)
+
+
+# ----------------------------------------------------------------------------------------------
+# Lane keeping, set operations
+# ----------------------------------------------------------------------------------------------
+
+
+def test_lane_keeping_candidate_converges_to_lane_centre() -> None:
+    keep = lane_keeping_candidate(TURNING, 0.0, 90.0)
+    assert len(keep) == 1 and keep.kind[0] == LANE_KEEP
+    u = np.linspace(1.0 / 3.0, 1.0, 50)
+    (x,) = keep.derivatives(u, 0)
+    heading, curvature = keep.heading_curvature(u)
+    np.testing.assert_allclose(x[0, :, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(heading, 0.0, atol=1e-12)
+    np.testing.assert_allclose(curvature, 0.0, atol=1e-12)
+    np.testing.assert_allclose(x[0, -1, 0], TURNING.x + 90.0, atol=1e-9)
+
+
+def test_subset_and_concatenate() -> None:
+    fam = _family(config=PrimitiveConfig(P=4, Q=5))
+    sub = fam.subset([3, 1, 20])
+    assert len(sub) == 3
+    np.testing.assert_array_equal(sub.control_points[1], fam.control_points[1])
+    mask = fam.kind == OVERTAKE
+    assert len(fam.subset(mask)) == 20
+    assert len(fam.subset(np.array([], dtype=int))) == 0
+    both = sub.concatenate(fam)
+    assert len(both) == 24 and both.kind[3] == LANE_KEEP
+    with pytest.raises(ValueError, match="out of range"):
+        fam.subset([21])
+    with pytest.raises(ValueError, match="mask"):
+        fam.subset(np.ones(3, dtype=bool))
+    with pytest.raises(TypeError):
+        fam.subset([0.5])
+    with pytest.raises(TypeError):
+        fam.concatenate("x")  # type: ignore[arg-type]
+    with pytest.raises(ValueError):
+        fam.control_points[0, 0, 0, 0] = 1.0  # read-only
+
+
+def test_candidate_set_validates_shapes() -> None:
+    with pytest.raises(ValueError, match="control_points"):
+        CandidateSet(np.zeros((2, 3, 5, 2)), np.ones(2, int), np.zeros(2, int), np.zeros(2, int))
+    with pytest.raises(ValueError, match="kind"):
+        CandidateSet(np.zeros((2, 3, 6, 2)), np.ones(3, int), np.zeros(2, int), np.zeros(2, int))
+    with pytest.raises(ValueError, match="kind"):
+        CandidateSet(np.zeros((2, 3, 6, 2)), np.full(2, 7), np.zeros(2, int), np.zeros(2, int))
+
+
+def test_derivative_inputs_validated() -> None:
+    fam = _family()
+    with pytest.raises(ValueError, match="u"):
+        fam.derivatives(np.array([1.2]))
+    with pytest.raises(ValueError, match="u"):
+        fam.derivatives(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="max_order"):
+        fam.derivatives(np.array([0.5]), 6)
+
+
+# ----------------------------------------------------------------------------------------------
+# Nominal timing (input of the velocity obstacle)
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("ego", EGOS)
+def test_nominal_timing_runs_at_the_given_speed(ego: EgoState) -> None:
+    fam = _family(ego)
+    speed = 13.5
+    for k in (30, 200):
+        nt = fam.nominal_timing(speed, k)
+        assert nt.t.shape == nt.u.shape == (len(fam), k)
+        assert nt.position.shape == nt.velocity.shape == (len(fam), k, 2)
+        fd_speed = np.linalg.norm(np.diff(nt.position, axis=1), axis=-1) / np.diff(nt.t, axis=1)
+        np.testing.assert_allclose(fd_speed, speed, rtol=2e-3)
+        np.testing.assert_allclose(np.linalg.norm(nt.velocity, axis=-1), speed, rtol=1e-12)
+    np.testing.assert_allclose(nt.t[:, 0], 0.0)
+    np.testing.assert_allclose(nt.t[:, -1], nt.arc_length / speed)
+    np.testing.assert_allclose(nt.u[:, [0, -1]], np.broadcast_to([0.0, 1.0], (len(fam), 2)), atol=1e-12)
+    assert np.all(np.diff(nt.u, axis=1) > 0)
+    np.testing.assert_allclose(nt.position[:, 0], np.broadcast_to([ego.x, ego.y], (len(fam), 2)), atol=1e-9)
+
+
+def test_nominal_velocity_is_along_the_path() -> None:
+    nt = _family(TURNING).nominal_timing(15.0, 400)
+    chord = np.diff(nt.position, axis=1)
+    mid_velocity = 0.5 * (nt.velocity[:, 1:] + nt.velocity[:, :-1])
+    cos = np.sum(chord * mid_velocity, axis=-1) / (
+        np.linalg.norm(chord, axis=-1) * np.linalg.norm(mid_velocity, axis=-1)
+    )
+    assert cos.min() > 1 - 1e-6
+
+
+def test_arc_length_matches_adaptive_quadrature() -> None:
+    fam = _family(TURNING, pass_length=25.0)
+    nt = fam.nominal_timing(15.0, 10)
+    for n in (0, 1, 37, 80):
+
+        def speed(u: float, n: int = n) -> float:
+            return float(np.linalg.norm(fam.derivatives(np.array([u]), 1)[1][n, 0]))
+
+        pieces = ((0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1))  # smooth within each segment
+        exact = sum(quad(speed, a, b, epsabs=1e-10, epsrel=1e-12)[0] for a, b in pieces)
+        np.testing.assert_allclose(nt.arc_length[n], exact, rtol=1e-6)
+
+
+def test_nominal_timing_rejects_bad_input() -> None:
+    fam = _family()
+    with pytest.raises(ValueError, match="speed"):
+        fam.nominal_timing(0.0, 30)
+    with pytest.raises(ValueError, match="speed"):
+        fam.nominal_timing(float("nan"), 30)
+    with pytest.raises(ValueError, match="n_samples"):
+        fam.nominal_timing(10.0, 1)
+    with pytest.raises(ValueError, match="n_dense"):
+        fam.nominal_timing(10.0, 30, n_dense=1)
+
+
+# ----------------------------------------------------------------------------------------------
+# Configuration and generator input validation
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"P": 0}, "P"),
+        ({"P": 101}, "P"),
+        ({"P": 2.0}, "P"),
+        ({"P": True}, "P"),
+        ({"Q": 0}, "Q"),
+        ({"lateral_span": -0.1}, "lateral_span"),
+        ({"lateral_span": 4.5}, "lateral_span"),
+        ({"lateral_span": 0.0}, "lateral_span"),
+        ({"lane_change_length_range": (60.0, 40.0)}, "lane_change_length_range"),
+        ({"lane_change_length_range": (0.0, 40.0)}, "lane_change_length_range"),
+        ({"lane_change_length_range": (50.0, 50.0)}, "lane_change_length_range"),
+        ({"lane_change_length_range": 50.0}, "lane_change_length_range"),
+        ({"lane_keep_length": 0.0}, "lane_keep_length"),
+    ],
+)
+def test_bad_config_raises_naming_the_field(kwargs: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=field):
+        PrimitiveConfig(**kwargs)
+
+
+def test_degenerate_but_valid_configs() -> None:
+    config = PrimitiveConfig(P=1, Q=1, lateral_span=0.0, lane_change_length_range=(50.0, 50.0))
+    cands = overtaking_candidates(STRAIGHT, Y_PASS, Y_LANE, PASS_LENGTH, config)
+    assert len(cands) == 1
+    np.testing.assert_allclose(cands.control_points[0, 0, -1], [50.0, Y_PASS])
+
+
+def test_generator_inputs_validated() -> None:
+    config = PrimitiveConfig(P=2, Q=2)
+    with pytest.raises(ValueError, match="pass_length"):
+        overtaking_candidates(STRAIGHT, Y_PASS, Y_LANE, 0.0, config)
+    with pytest.raises(ValueError, match="y_pass"):
+        overtaking_candidates(STRAIGHT, float("nan"), Y_LANE, PASS_LENGTH, config)
+    with pytest.raises(ValueError, match="heading"):
+        overtaking_candidates(EgoState(0.0, 0.0, 2.0, 10.0), Y_PASS, Y_LANE, PASS_LENGTH, config)
+    with pytest.raises(TypeError, match="ego"):
+        overtaking_candidates((0.0, 0.0), Y_PASS, Y_LANE, PASS_LENGTH, config)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="config"):
+        candidate_family(STRAIGHT, Y_LANE, Y_PASS, PASS_LENGTH, {"P": 2})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="length"):
+        lane_keeping_candidate(STRAIGHT, Y_LANE, -1.0)
+
+
+def test_bicycle_course_and_curvature_match_integrated_model() -> None:
+    """Against an Euler integration of highway-env's kinematic bicycle at constant steering."""
+    heading, steering, speed, length, dt = 0.1, 0.08, 14.0, 5.0, 1e-4
+    course, kappa = bicycle_course_curvature(heading, steering, length)
+    beta = math.atan(0.5 * math.tan(steering))
+    steps = 20000
+    psi = heading + np.arange(steps) * dt * speed * math.sin(beta) / (length / 2)
+    vel = speed * np.stack([np.cos(psi + beta), np.sin(psi + beta)], axis=1)
+    pos = np.cumsum(vel * dt, axis=0)
+    assert math.isclose(course, math.atan2(vel[0, 1], vel[0, 0]), abs_tol=1e-12)
+    # curvature from the circle through three far-apart points of the integrated path
+    a, b, c = pos[0], pos[steps // 2], pos[-1]
+    area2 = abs((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+    circum = np.linalg.norm(b - a) * np.linalg.norm(c - b) * np.linalg.norm(c - a) / (2.0 * area2)
+    assert math.isclose(kappa, 1.0 / circum, rel_tol=1e-3)
