@@ -1,0 +1,13 @@
+"""Policies for the overtaking environments: the paper's planner and its components.
+
+One module per paper component: :mod:`planners.bezier` (eq. 1), :mod:`planners.primitives`
+(III-A), :mod:`planners.velocity_obstacle` (III-D, eqs. 2-5), :mod:`planners.time_scaling`
+(III-E, eqs. 6-15), :mod:`planners.behaviour` (II, Fig. 3), :mod:`planners.tracker`, composed by
+:mod:`planners.policy`.
+"""
+
+from __future__ import annotations
+
+from planners.policy import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
+
+__all__ = ["HeuristicPerturbationPlanner", "PaperPlanner", "PlannerConfig"]

@@ -1,0 +1,145 @@
+"""Closed-loop and contract tests of the composed paper planner (planners.policy)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import overtake_env  # noqa: F401
+from planners import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
+from planners.behaviour import BrokerState
+from planners.time_scaling import TimeScalingLimits
+
+
+def _episode(env, planner, seed=None, scenario=None):
+    options = None if scenario is None else {"scenario": scenario}
+    obs, info = env.reset(seed=seed, options=options)
+    planner.reset()
+    states, actions = [], []
+    while True:
+        action, _ = planner.predict(obs, deterministic=True)
+        actions.append(action)
+        states.append(planner.last_info["state"])
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            return info, states, np.array(actions)
+
+
+def test_constructible_without_and_with_env():
+    assert PaperPlanner().lanes_count == 2
+    env = gym.make("overtake-dense-v0")
+    assert PaperPlanner(env).lanes_count == 3
+    with pytest.raises(ValueError, match="observation"):
+        PaperPlanner(gym.make("overtake-v0", config={"observation": {"type": "kinematics"}}))
+    with pytest.raises(ValueError, match="action"):
+        PaperPlanner(gym.make("overtake-v0", config={"action": {"type": "discrete_meta"}}))
+    with pytest.raises(ValueError, match="desired_speed"):
+        PlannerConfig(desired_speed=-1.0)
+
+
+def test_overtakes_clear_passing_lane_without_collision():
+    env = gym.make("overtake-v0")
+    planner = HeuristicPerturbationPlanner(env)
+    scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 14.0}, "vehicles": [{"lane": 1, "x": 95.0, "speed": 6.0}]}
+    info, states, actions = _episode(env, planner, seed=0, scenario=scenario)
+    assert info["is_success"] and not info["crashed"]
+    assert "SYSTEM-RUN/OVERTAKE" in states
+    assert env.action_space.contains(actions.astype(np.float32)[0])
+
+
+def test_slows_down_and_follows_when_passing_lane_stays_blocked():
+    env = gym.make("overtake-slowdown-v0", config={"duration": 20.0})
+    planner = HeuristicPerturbationPlanner(env)
+    # the passing lane holds a vehicle beside the front one at the same speed: no pass is possible
+    scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 14.0},
+                "vehicles": [{"lane": 1, "x": 85.0, "speed": 5.0}, {"lane": 0, "x": 85.0, "speed": 5.0}]}
+    info, states, actions = _episode(env, planner, seed=0, scenario=scenario)
+    assert not info["crashed"] and not info["is_success"] and info["time"] == pytest.approx(20.0)
+    assert "SYSTEM-RUN/SLOW-DOWN" in states and "SYSTEM-RUN/OVERTAKE" not in states
+    assert actions[:15, 0].min() < -1.0 and info["speed"] <= 5.5 and info["front_distance"] > 2.0
+
+
+def test_passes_behind_a_blocker_that_pulls_away():
+    env = gym.make("overtake-slowdown-v0")
+    planner = HeuristicPerturbationPlanner(env)
+    scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 14.0},
+                "vehicles": [{"lane": 1, "x": 85.0, "speed": 5.0}, {"lane": 0, "x": 85.0, "speed": 8.0}]}
+    obs, info = env.reset(seed=0, options={"scenario": scenario})
+    planner.reset()
+    while True:
+        action, _ = planner.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        ego_x, ego_y = info["ego_state"][:2]
+        if ego_y < 2.0:  # in the passing lane: always behind the blocker
+            assert ego_x < info["traffic"][1, 0] - 5.0
+        if terminated or truncated:
+            break
+    assert info["is_success"] and not info["crashed"]
+
+
+@pytest.mark.parametrize("env_id,seeds", [("overtake-v0", range(6)), ("overtake-slowdown-v0", range(3))])
+def test_closed_loop_sample_of_seeds(env_id, seeds):
+    env = gym.make(env_id)
+    planner = HeuristicPerturbationPlanner(env)
+    results = [_episode(env, planner, seed=s)[0] for s in seeds]
+    assert not any(r["crashed"] for r in results)
+    assert sum(r["is_success"] for r in results) >= len(results) - 1
+
+
+def test_deterministic_for_the_same_seed():
+    env = gym.make("overtake-v0")
+    a = _episode(env, HeuristicPerturbationPlanner(env), seed=3)[2]
+    b = _episode(env, HeuristicPerturbationPlanner(env), seed=3)[2]
+    np.testing.assert_array_equal(a, b)
+
+
+def test_infeasible_time_scaling_falls_back_and_is_counted():
+    env = gym.make("overtake-v0")
+    # eq. (14) bounds too small for the ego's start state: every QP is infeasible
+    tiny = TimeScalingLimits(v_max=20.0, ax_max=1e-3, ay_max=1e-3, alpha_max=1e-3)
+    planner = PaperPlanner(env, config=PlannerConfig(limits=tiny))
+    info, states, actions = _episode(env, planner, seed=0)
+    assert planner.fallbacks > 0 and planner.last_info["fallbacks"] == planner.fallbacks
+    assert np.all(np.isfinite(actions))
+
+
+def test_broken_selector_never_crashes_an_episode():
+    env = gym.make("overtake-v0")
+
+    def selector(features, family):
+        raise RuntimeError("model file missing")
+
+    planner = PaperPlanner(env, selector=selector)
+    info, _, actions = _episode(env, planner, seed=1)
+    assert np.all(np.isfinite(actions))
+
+
+def test_selector_subset_is_what_gets_searched():
+    env = gym.make("overtake-v0")
+    seen = []
+
+    def selector(features, family):
+        assert features.shape == (25,)
+        seen.append(len(family))
+        return np.arange(1, 11)
+
+    planner = PaperPlanner(env, selector=selector)
+    obs, _ = env.reset(seed=0)
+    planner.predict(obs)
+    assert seen and planner.plan.searched.tolist() == list(range(0, 11))
+    assert np.isnan(planner.plan.s_res[11:]).all()
+
+
+def test_bad_observation_shape_raises():
+    with pytest.raises(ValueError, match="shape"):
+        PaperPlanner().predict(np.zeros(7, dtype=np.float32))
+
+
+def test_reports_automaton_state():
+    env = gym.make("overtake-v0")
+    planner = PaperPlanner(env)
+    obs, _ = env.reset(seed=0)
+    planner.predict(obs)
+    assert planner.last_info["state"] in {s.value for s in BrokerState}
+    assert planner.last_info["planning_time"] > 0.0
