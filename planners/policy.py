@@ -127,6 +127,24 @@ class Plan:
     family: CandidateSet
 
 
+@dataclass(frozen=True)
+class CandidateEvaluation:
+    """The modular control's view of one observation (sections III-A to III-D)."""
+
+    family: CandidateSet  # lane keeping at index 0, then the N overtaking candidates
+    searched: np.ndarray  # family indices that went through the velocity obstacle
+    s_res: np.ndarray  # (len(family),) resultant scale, NaN where not searched / not admissible
+    nominal_speed: float  # [m/s] speed of the nominal timing the s_res refer to
+    best_overtake: int | None  # family index of the optimal feasible overtaking candidate
+    front: int | None  # index (among present traffic) of the vehicle to overtake
+    assessment: Any  # planners.behaviour.Assessment
+
+    @property
+    def feasible(self) -> bool:
+        """A collision-free overtaking candidate exists (the Behaviour Specialist's flag)."""
+        return self.best_overtake is not None
+
+
 def ellipse_semi_axes(position_sigma: float, k_sigma: float) -> np.ndarray:
     """Semi-axes [m] of the ellipse enclosing the 10 m x 4 m Minkowski sum of two vehicles, inflated by k sigma (III-D)."""
     base = np.array([VEHICLE_LENGTH, VEHICLE_WIDTH]) * math.sqrt(2.0)
@@ -301,15 +319,39 @@ class PaperPlanner:
     def _replan(self, d: DecodedObservation, obs: np.ndarray) -> None:
         self.replans += 1
         self.x, self.plan_time = 0.0, 0.0
+        running_overtake = self.broker.state is BrokerState.RUN_OVERTAKE
+        if self.home_lane is None:  # the lane of the slow traffic; every manoeuvre returns to it
+            self.home_lane = assess(d, LANE_WIDTH, self.lanes_count, self.config.assessment).ego_lane
+        ev = self._evaluate_situation(d, obs, self.home_lane, running_overtake)
+        pos, vel = self._traffic(d)
+        home_y = LANE_WIDTH * self.home_lane
+        event = self._broker_event(ev.assessment, ev.feasible, running_overtake, pos, vel, home_y, d)
+        state = self.broker.step(event)
+        passed = ev.front is None or pos[ev.front, 0] < -(VEHICLE_LENGTH + self.config.pass_margin)
+        if state is BrokerState.RUN_OVERTAKE and not passed:
+            overtaking = ev.searched[ev.family.kind[ev.searched] == OVERTAKE]
+            choice = ev.best_overtake if ev.best_overtake is not None else self._any(overtaking, ev.s_res)
+        else:  # (the return leg of a finished pass is lane keeping towards the home lane too)
+            choice = 0  # lane keeping: FOLLOW-LANE (s ~ 1) or SLOW-DOWN (s < 1)
+        self.plan = self._time_scale(ev.family, choice, ev.s_res, ev.searched, d, ev.nominal_speed, state)
+
+    def evaluate_candidates(self, observation: np.ndarray) -> CandidateEvaluation:
+        """Modular control without side effects (III-A to III-D): the candidate family for this
+        observation, the searched subset, s_res of each and the optimal overtaking candidate.
+        The home lane is the ego's current lane; no automaton state is read or changed."""
+        obs = np.asarray(observation, dtype=np.float64)
+        d = self.layout.decode(obs)
+        lane = assess(d, LANE_WIDTH, self.lanes_count, self.config.assessment).ego_lane
+        return self._evaluate_situation(d, obs, lane, running_overtake=False)
+
+    def _evaluate_situation(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
+                            running_overtake: bool) -> CandidateEvaluation:
         cfg = self.config
         assessment = assess(d, LANE_WIDTH, self.lanes_count, cfg.assessment)
         ego = self._ego_state(d)
         pos, vel = self._traffic(d)
-        running_overtake = self.broker.state is BrokerState.RUN_OVERTAKE
-        if self.home_lane is None:  # the lane of the slow traffic; every manoeuvre returns to it
-            self.home_lane = assessment.ego_lane
-        home_y = LANE_WIDTH * self.home_lane
-        pass_lane = self.home_lane - 1 if self.home_lane >= 1 else self.home_lane + 1
+        home_y = LANE_WIDTH * home_lane
+        pass_lane = home_lane - 1 if home_lane >= 1 else home_lane + 1
         front = self._overtaken_vehicle(pos, vel, home_y, include_alongside=running_overtake)
         pass_offset = d.ego_lateral - LANE_WIDTH * pass_lane
         v_nom = cfg.desired_speed
@@ -326,15 +368,11 @@ class PaperPlanner:
         if front is not None:
             ok &= s_res[overtaking] * v_nom >= vel[front, 0] + cfg.min_passing_speed_gain
         best_overtake = select_candidate(np.where(ok, s_res[overtaking], np.nan)) if len(overtaking) else None
-        feasible = best_overtake is not None
-        event = self._broker_event(assessment, feasible, running_overtake, pos, vel, home_y, d)
-        state = self.broker.step(event)
-        passed = front is None or pos[front, 0] < -(VEHICLE_LENGTH + cfg.pass_margin)
-        if state is BrokerState.RUN_OVERTAKE and not passed:
-            choice = overtaking[best_overtake] if best_overtake is not None else self._any(overtaking, s_res)
-        else:  # (the return leg of a finished pass is lane keeping towards the home lane too)
-            choice = 0  # lane keeping: FOLLOW-LANE (s ~ 1) or SLOW-DOWN (s < 1)
-        self.plan = self._time_scale(family, choice, s_res, searched, d, v_nom, state)
+        return CandidateEvaluation(
+            family=family, searched=searched, s_res=s_res, nominal_speed=v_nom,
+            best_overtake=None if best_overtake is None else int(overtaking[best_overtake]),
+            front=front, assessment=assessment,
+        )
 
     def _evaluate(self, ego: EgoState, obs: np.ndarray, pos: np.ndarray, vel: np.ndarray, front: int | None,
                   home_y: float, pass_lane: int, pass_offset: float, v_nom: float) -> tuple[CandidateSet, np.ndarray, np.ndarray]:
