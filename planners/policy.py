@@ -361,8 +361,10 @@ class PaperPlanner:
         if best is not None and s_res[overtaking[best]] < cfg.overtake_min_scale:
             # Second pass at the speed the first pass could admit: the nominal timing (and the
             # passing-leg length) then matches the speed the overtake would really be driven at.
+            keep_speed = s_res[0] * v_nom  # lane keeping keeps its cruise-speed verdict
             v_nom = float(max(s_res[overtaking[best]] * v_nom, 0.5))
             family, searched, s_res = self._evaluate(ego, obs, pos, vel, front, home_y, pass_lane, pass_offset, v_nom)
+            s_res[0] = keep_speed / v_nom
             overtaking = searched[family.kind[searched] == OVERTAKE]
         ok = s_res[overtaking] >= cfg.overtake_min_scale
         if front is not None:

@@ -160,7 +160,16 @@ def _half_line(alpha: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndar
     return lo, hi
 
 
-def _interval(rx, ry, v1x, v1y, v2x, v2y, R, horizon: float) -> tuple[np.ndarray, np.ndarray]:
+def _interval(
+    rx: np.ndarray,
+    ry: np.ndarray,
+    v1x: np.ndarray,
+    v1y: np.ndarray,
+    v2x: np.ndarray,
+    v2y: np.ndarray,
+    R: np.ndarray,
+    horizon: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Forbidden open interval of s for broadcast component arrays (inputs already checked)."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         rv1, rv2 = rx * v1x + ry * v1y, rx * v2x + ry * v2y
@@ -258,7 +267,8 @@ def forbidden_intervals(
     ``ego_position``, ``ego_velocity``: (N, K, 2), the candidates sampled at nominal times with
     the nominal velocity; ``traffic_position``: (n, K, 2) or (N, n, K, 2), the traffic predicted
     at the same times (:func:`predict_constant_velocity`); ``traffic_velocity``: (n, 2) or
-    (n, K, 2); ``radius``: scalar or (n,), the safety radius R per vehicle. Empty interval:
+    (n, K, 2); ``radius``: scalar or (n,), the safety radius R per vehicle (R = 0 never
+    forbids anything, so an absent vehicle slot can be disabled that way). Empty interval:
     (+inf, -inf); everything forbidden: (-inf, +inf).
     """
     p1 = _vectors("ego_position", ego_position)
@@ -290,9 +300,7 @@ def forbidden_intervals(
         raise ValueError(f"radius must be a scalar or shape ({n},), got {R.shape}")
     rx = p1[:, None, :, 0] - p2[..., 0]
     ry = p1[:, None, :, 1] - p2[..., 1]
-    lo, hi = _interval(rx, ry, v1[:, None, :, 0], v1[:, None, :, 1], v2[..., 0], v2[..., 1], R, _horizon(horizon))
-    shape = (N, n, K)
-    return np.broadcast_to(lo, shape), np.broadcast_to(hi, shape)
+    return _interval(rx, ry, v1[:, None, :, 0], v1[:, None, :, 1], v2[..., 0], v2[..., 1], R, _horizon(horizon))
 
 
 def resultant_scale(lo: np.ndarray, hi: np.ndarray, s_min: float, s_max: float) -> np.ndarray:
