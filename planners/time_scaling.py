@@ -2,55 +2,65 @@
 
 Problem. A fixed planar path ``X(u) = (x(u), y(u))``, ``u in [0, 1]``, is re-timed by the
 monotone time scaling ``udot = exp(Q(u))`` (eq. 8), ``Q`` a Bezier polynomial of degree ``l``
-(default 31) whose ``l + 1`` control points ``c`` are the decision variables; ``uddot =
-udot^2 Q'(u)``. Along the path (eqs. 6, 9) the speed is ``v = udot |X'(u)|`` and the Cartesian
-accelerations are ``xddot = x'' udot^2 + x' uddot = exp(2Q) (x'' + x' Q')`` (same for y and for
-the heading ``theta``, eq. 15). All constraints are imposed at the ``k`` points
-:attr:`TimeScaler.u_grid` (uniform in ``u``), the paper's discretisation:
+(default 31) with ``l + 1`` control points; ``uddot = udot^2 Q'(u)``. Along the path (eqs. 6, 9)
+the speed is ``v = udot |X'(u)|`` and the Cartesian accelerations are ``xddot = x'' udot^2 + x'
+uddot = exp(2Q) (x'' + x' Q')`` (same for ``y`` and for the heading ``theta``, eq. 15). Every
+constraint is imposed at the ``k`` points :attr:`TimeScaler.u_grid` (the paper's
+discretisation; Chebyshev-Lobatto points of [0, 1], see :class:`TimeScaler` for why):
 
-- eq. (11) objective ``J = int (udot |X'| - v_target)^2 du`` (trapezoid rule on the grid), plus a
-  small smoothness term ``smoothness_weight * v_target^2 * sum_i (c_{i+1} - 2 c_i + c_{i-1})^2``
-  that only breaks ties between control polygons giving the same grid values (documented
-  deviation, default 1e-5 relative);
-- eq. (12) ``udot |X'| <= v_cap`` with ``v_cap = min(v_target, v_max)``, which is linear in ``Q``:
+- eq. (11) objective ``J = int (udot |X'| - v_target)^2 du`` (trapezoid rule on the grid), plus
+  ``smoothness_weight * v_target^2 * int Q''(u)^2 du`` (default 1e-5, a small tie-breaker);
+- eq. (12) ``udot |X'| <= v_cap``, ``v_cap = min(v_target, v_max)``, linear in ``Q``:
   ``Q(u_j) <= log(v_cap / |X'(u_j)|)``. If the ego is already faster (``v0 > v_cap``, e.g. after a
   velocity-obstacle scale ``s < 1``) the bound cannot hold at ``u0``; it is then relaxed to
-  ``v <= v0`` everywhere and the objective brings the speed down to ``v_target`` as fast as the
-  acceleration bounds allow (:attr:`TimeScalingResult.speed_bound` is the bound actually imposed);
-- eq. (13) at ``u0``: ``v(u0) = v0`` (``c_0 = log(v0 / |X'(0)|)``) and ``a(u0) = a0`` with
-  ``a = dv/dt = exp(2Q) (|X'| Q' + |X'|')`` (``Q'(0) = l (c_1 - c_0)`` fixed), so speed and
-  longitudinal acceleration are continuous across replans. Both are imposed exactly (after every
-  QP the two first control points are reset to the analytic values). At ``u_f`` the speed is
-  free; ``terminal_acceleration_zero=True`` also imposes ``a(u_f) = 0`` (``Q'(1)`` fixed);
+  ``v <= v0`` and the objective brings the speed down to ``v_target`` as fast as eq. (14)
+  allows (:attr:`TimeScalingResult.speed_bound` is the bound actually imposed);
+- eq. (13) at ``u0``: ``v(u0) = v0`` and ``a(u0) = a0`` with ``a = dv/dt = exp(2Q) (|X'| Q' +
+  |X'|')``, i.e. ``Q(0) = log(v0 / |X'(0)|)`` and ``Q'(0) = (a0 exp(-2 Q(0)) - |X'|'(0)) / |X'(0)|``,
+  both exact (not to solver tolerance), so speed and longitudinal acceleration are continuous
+  across replans. At ``u_f`` speed and acceleration are free; with
+  ``terminal_acceleration_zero=True`` also ``a(u_f) = 0`` (``Q'(1) = -|X'|'(1) / |X'(1)|``);
 - eq. (14) ``|exp(2Q)(x'' + x'Q')| <= ax_max``, ``|exp(2Q)(y'' + y'Q')| <= ay_max`` and eq. (15)
-  ``|exp(2Q)(theta'' + theta'Q')| <= alpha_max`` (non-convex).
+  ``|exp(2Q)(theta'' + theta'Q')| <= alpha_max``; the QP rows of eqs. (12), (14), (15) are
+  tightened by ``constraint_margin`` (0.5%) so that OSQP round-off stays inside the true bounds.
 
-SCP. Each iteration linearises the exponential residual of eq. (11) (Gauss-Newton) and the
-eq. (14)/(15) functions ``g(c)`` around the previous control points ``c_bar``; eq. (12) and (13)
-are linear and kept exact. An elastic variable ``sigma in [0, 1]`` (penalised by
-``penalty_weight * sigma``) multiplies the current violation so that ``c_bar`` is always a
-feasible point of the QP (rows ``g_lin(c) - sigma g(c_bar)`` in ``[-1, 1]`` and ``Q_j - sigma
-max(0, Q_bar_j - log cap_j) <= log cap_j``); a box trust region ``|c - c_bar|_inf <= Delta``
-limits the step. The step is accepted when the ratio of actual to predicted decrease of the
-exact-penalty merit ``phi = J/v_target^2 + smoothness + penalty_weight * max violation`` is at
-least 0.1; ``Delta`` is multiplied by 2 when the ratio exceeds 0.75 and the step reached the
-box, by 0.25 when it is below 0.25. Stopping: converged when an accepted step has
-``|dc|_inf <= step_tolerance`` and ``|d phi| <= objective_tolerance * (phi + 1e-6)``, or when
-the QP predicts no decrease (``<= 1e-10``), or the trust region shrinks below
-``trust_region_min``; the iteration cap is ``max_iterations`` (default 15) QP solves.
-``success`` additionally needs the grid violation of eqs. (12), (14), (15) to be at most
-``feasibility_tolerance`` (relative to the bound). Numerically infeasible problems never raise:
-they return ``success=False`` with a ``status`` and a ``reason``.
+SCP. Each iteration (one QP) keeps eqs. (12), (13) exact, replaces the exponential residual of
+eq. (11) by its Gauss-Newton linearisation, and replaces eqs. (14)/(15) by their convex
+restriction at the current ``Q_bar`` (convex-concave procedure): ``|p + q Q'| <= lim exp(-2Q)``
+is linear in ``Q'`` and its right side is convex in ``Q``, so the tangent ``lim exp(-2 Q_bar)
+(1 - 2 (Q - Q_bar))`` under-estimates it and every QP solution satisfies the true eqs. (14)/(15)
+at the grid: iterates stay feasible once feasible. An infeasible start (e.g. the constant-speed
+initial guess too fast for a curve) is handled by an elastic variable ``sigma in [0, 1]`` that
+scales the current violation (``sigma = 1`` makes the current point feasible), penalised with
+``penalty_weight``. Step control: a box trust region ``|Q(u_j) - Q_bar(u_j)| <= Delta`` on the
+grid values of ``Q`` (log-speed units; not a box on the Bezier control points, whose basis has
+condition ~1e9 at l = 31), optional Levenberg-Marquardt damping ``lam * mean_j (Q_j -
+Q_bar_j)^2`` (``proximal_weight``, default 0, raised after rejected steps), and a backtracking
+line search (t = 1, 1/2, 1/4) on the exact-penalty merit ``phi = J / v_target^2 + smoothness +
+penalty_weight * max relative violation`` with the usual ratio test (accept at ratio >= 0.1;
+``Delta`` x2 above 0.75 when the step reached the box, x1/4 below 0.25 or on rejection).
+Stopping: converged when a QP solved to OSQP tolerance gives an accepted step with ``max_j
+|dQ(u_j)| <= step_tolerance`` and ``|d phi| <= objective_tolerance * (phi + 1e-6)``, or predicts
+no decrease; infeasible when the violation stops decreasing (two accepted steps with less than
+5% decrease while above ``feasibility_tolerance``); otherwise after ``max_iterations`` (default
+15) QPs. ``success`` means converged with a grid violation of eqs. (12), (14), (15) of at most
+``feasibility_tolerance`` (relative). A numerically infeasible problem never raises: it returns
+``success=False`` with a ``status`` and a ``reason`` (the planner then falls back to SLOW-DOWN).
+Initial guess: the constant-speed ``v0`` profile, least-squares fitted under eq. (13).
 
-QP. One OSQP instance per :class:`TimeScaler` (per ``(l, k)`` shape). ``P`` (dense upper
-triangle of the control-point block) and ``A`` are ``scipy.sparse.csc_matrix`` built once with a
-fixed sparsity pattern (explicit zeros kept); every iteration only calls ``update()`` with new
-values and bounds and warm-starts from the previous primal/dual iterate.
+QP. One OSQP instance per :class:`TimeScaler`, i.e. per ``(l, k)`` shape. ``P`` and ``A`` are
+``scipy.sparse.csc_matrix`` built once with a fixed sparsity pattern (explicit zeros kept);
+every iteration writes only the changing entries of their data arrays and the bounds, calls
+``update()`` and warm-starts the duals from the previous QP. The QP is written in the step from
+the current point, so OSQP's relative tolerance refers to O(step) values; its variables are the
+``l`` Legendre coefficients of ``Q'``, the ``2k`` lifted grid values ``Q(u_j)``, ``Q'(u_j)``
+and ``sigma``.
 
 Path input: the path derivatives ``[X, X', X'', X''']`` as a sequence of four ``(k, 2)`` arrays
-(or one ``(4, k, 2)`` array) at :attr:`TimeScaler.u_grid`, e.g.
-``CandidateSet.derivatives(u_grid)`` of :mod:`planners.primitives` for one candidate;
-:meth:`TimeScalingResult.trajectory` takes the same kind of list on any finer increasing ``u``.
+(or one ``(4, k, 2)`` array) at :attr:`TimeScaler.u_grid`, e.g. ``[d[0] for d in
+cands.subset([j]).derivatives(scaler.u_grid)]`` with :mod:`planners.primitives`.
+:meth:`TimeScalingResult.trajectory` takes ``[X, X', X'']`` (or with ``X'''``) on any increasing
+``u`` in [0, 1] and returns a :class:`~planners.trajectory.TimedTrajectory`.
 
 Frame and units: the road frame of :mod:`overtake_env.features`; SI units (m, s, rad).
 """
@@ -135,49 +145,58 @@ class TimeScalingConfig:
     """Shape and SCP settings of the time scaling (eqs. 8-15); ranges are checked on construction.
 
     - ``degree`` (l): degree of the Bezier ``Q(u)``, integer in [3, 60] (paper: 31).
-    - ``n_points`` (k): grid points where eqs. (11)-(15) are discretised, integer in [8, 1000].
+    - ``n_points`` (k): grid points where eqs. (11)-(15) are discretised, integer in
+      [degree + 1, 1000]. 50 keeps the eq. (14) overshoot between grid points below 4% (measured
+      on a 10x finer grid over 24 lane changes; 14% at k = 32, 8% at k = 40).
     - ``max_iterations``: cap on SCP iterations (QP solves), integer in [1, 200].
-    - ``step_tolerance``: stop when ``|dc|_inf`` (log-speed units) is at most this, in (0, 1].
+    - ``step_tolerance``: convergence when ``max_j |dQ(u_j)|`` (log-speed, i.e. relative speed
+      change) is at most this, in (0, 1].
     - ``objective_tolerance``: and the relative merit change is at most this, in (0, 1].
     - ``feasibility_tolerance``: max relative violation of eqs. (12), (14), (15) at the grid
       points for ``success``, in (0, 1].
-    - ``trust_region_initial`` / ``trust_region_min`` / ``trust_region_max``: box radius on the
-      control points (log-speed units), in (0, 10], min <= initial <= max.
-    - ``penalty_weight``: exact-penalty weight on the constraint violation, in (0, 1e6].
-    - ``smoothness_weight``: weight of the control-polygon second differences, in [0, 1].
-    - ``constraint_margin``: the grid bounds of eqs. (14), (15) are tightened by this fraction so
-      that they also hold between grid points, in [0, 0.5).
+    - ``trust_region_initial`` / ``trust_region_min`` / ``trust_region_max``: radius of the box
+      on ``Q(u_j)`` (log-speed units), in (0, 10], min <= initial <= max.
+    - ``penalty_weight``: exact-penalty weight on the relative constraint violation, in (0, 1e6].
+    - ``smoothness_weight``: weight of ``int Q''^2`` relative to eq. (11) / v_target^2, in [0, 1].
+    - ``constraint_margin``: QP bounds of eqs. (12), (14), (15) tightened by this fraction, in [0, 0.5).
     - ``terminal_acceleration_zero``: impose ``a(u_f) = 0`` (else the end state is free).
-    - ``osqp_eps``: OSQP absolute and relative tolerance, in (0, 1e-2].
-    - ``osqp_max_iter``: OSQP iteration cap per QP, integer in [10, 100000].
+    - ``osqp_eps`` / ``osqp_eps_initial``: OSQP absolute tolerance (relative: 0.1 x it) of the
+      final / first QPs (inexact SCP: tightened 10x at a time before convergence is claimed),
+      in (0, 1e-2], ``osqp_eps <= osqp_eps_initial``.
+    - ``osqp_max_iter``: ADMM iteration cap per QP, integer in [10, 100000] (a truncated QP still
+      gives a step for the line search but cannot certify convergence).
+    - ``osqp_polish``: OSQP solution polishing (off by default: measured slower, no gain here).
+    - ``osqp_rho``: fixed ADMM step size, in (0, 1e6]. Adaptive rho is off: each adaptation is a
+      KKT refactorisation (~0.3 ms here), and OSQP would carry the adapted rho into the next
+      solve, making results depend on the call history. Measured on the 30-path suite: fixed
+      rho = 2-3 needs fewer ADMM iterations than adaptive rho from 0.1 (325-360 vs 460 per solve).
+    - ``proximal_weight``: initial Levenberg-Marquardt damping, in [0, 1e6].
     """
 
     degree: int = 31
     n_points: int = 50
     max_iterations: int = 15
-    step_tolerance: float = 1e-3
-    objective_tolerance: float = 1e-3
+    step_tolerance: float = 1e-2
+    objective_tolerance: float = 2e-2
     feasibility_tolerance: float = 1e-3
     trust_region_initial: float = 0.5
     trust_region_min: float = 1e-4
     trust_region_max: float = 2.0
     penalty_weight: float = 100.0
     smoothness_weight: float = 1e-5
-    constraint_margin: float = 0.002
+    constraint_margin: float = 0.005
     terminal_acceleration_zero: bool = False
-    osqp_eps: float = 1e-4
+    osqp_eps: float = 1e-3
     osqp_eps_initial: float = 1e-3
-    osqp_max_iter: int = 4000
+    osqp_max_iter: int = 400
     osqp_polish: bool = False
-    proximal_weight: float = 5.0
-    cost_scale: float = 1.0
-    proximal_decrease: float = 0.3
-    proximal_weight_slope: float = 0.0
+    osqp_rho: float = 3.0
+    proximal_weight: float = 0.0
 
     def __post_init__(self) -> None:
         name = "TimeScalingConfig"
         _check_integer(name, "degree", self.degree, 3, 60)
-        _check_integer(name, "n_points", self.n_points, 8, 1000)
+        _check_integer(name, "n_points", self.n_points, self.degree + 1, 1000)
         _check_integer(name, "max_iterations", self.max_iterations, 1, 200)
         _check_integer(name, "osqp_max_iter", self.osqp_max_iter, 10, 100000)
         for field_name, lo, hi, lo_open, hi_open in (
@@ -192,6 +211,8 @@ class TimeScalingConfig:
             ("constraint_margin", 0.0, 0.5, False, True),
             ("osqp_eps", 0.0, 1e-2, True, False),
             ("osqp_eps_initial", 0.0, 1e-2, True, False),
+            ("proximal_weight", 0.0, 1e6, False, False),
+            ("osqp_rho", 0.0, 1e6, True, False),
         ):
             object.__setattr__(self, field_name,
                                _check_real(name, field_name, getattr(self, field_name), lo, hi, lo_open, hi_open))
@@ -199,8 +220,12 @@ class TimeScalingConfig:
             raise ValueError(
                 f"{name}: need trust_region_min <= trust_region_initial <= trust_region_max, got "
                 f"{self.trust_region_min}, {self.trust_region_initial}, {self.trust_region_max}")
-        if not isinstance(self.terminal_acceleration_zero, bool):
-            raise ValueError(f"{name}.terminal_acceleration_zero must be a bool, got {self.terminal_acceleration_zero!r}")
+        if self.osqp_eps > self.osqp_eps_initial:
+            raise ValueError(
+                f"{name}: need osqp_eps <= osqp_eps_initial, got {self.osqp_eps} > {self.osqp_eps_initial}")
+        for flag in ("terminal_acceleration_zero", "osqp_polish"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ValueError(f"{name}.{flag} must be a bool, got {getattr(self, flag)!r}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -282,13 +307,22 @@ def _check_scalar(name: str, value: object, positive: bool = False) -> float:
 class TimeScalingResult:
     """Outcome of one SCP solve of eqs. (8)-(15).
 
-    ``status`` is one of ``converged``, ``max_iterations``, ``infeasible`` (grid violation above
-    tolerance after the SCP), ``start_infeasible`` (``(v0, a0)`` already violate eq. 14/15 at
-    ``u0``), ``qp_failed``. ``success`` is True only for ``converged`` with a feasible iterate;
-    ``feasible`` tells whether the returned profile meets the grid bounds regardless.
-    ``residuals`` are the max violations (>= 0, physical units) on the solve grid:
-    ``eq12_speed`` [m/s] (against ``speed_bound``), ``eq14_ax``, ``eq14_ay`` [m/s^2],
-    ``eq15_alpha`` [rad/s^2]. ``objective`` is eq. (11) on the grid [m^2/s^2].
+    ``status``: ``converged``; ``max_iterations`` (cap reached on a feasible profile);
+    ``stalled`` (trust region collapsed without a QP solved to tolerance); ``qp_failed``;
+    ``infeasible`` (the profile violates eqs. (12)/(14)/(15) by more than the feasibility
+    tolerance: the path cannot be driven from ``(v0, a0)`` within the limits); ``start_infeasible``
+    (``(v0, a0)`` themselves violate eq. (14)/(15) at ``u0``; no QP is solved). ``success`` is
+    True only for ``converged``; ``reason`` explains any other status. ``feasible`` tells whether
+    the returned profile meets the grid bounds. ``iterations`` counts QPs. ``residuals`` are the
+    max violations (>= 0, physical units) on the solve grid: ``eq12_speed`` [m/s] (against
+    ``speed_bound``), ``eq14_ax``, ``eq14_ay`` [m/s^2], ``eq15_alpha`` [rad/s^2]. ``objective``
+    is eq. (11) on the solve grid [(m/s)^2, integrated over u]. ``traversal_time``
+    is ``T = int_0^1 du / udot`` [s] (Gauss-Legendre, 512 nodes; exact to ~1e-12).
+
+    ``control_points`` are the ``l + 1`` Bezier control points of ``Q``. The Bernstein basis of
+    degree 31 is badly conditioned: ``Q`` components of size ~1e-5 in the highest degrees
+    (ADMM round-off) give control points of magnitude up to ~1e4 while ``Q`` itself is smooth;
+    evaluate ``Q`` with :meth:`q` (error ~1e-12), not by reading the control polygon.
     """
 
     success: bool
@@ -312,7 +346,8 @@ class TimeScalingResult:
 
     def q(self, u: np.ndarray, order: int = 0) -> np.ndarray:
         """Q(u) of eq. (8) or its ``order``-th u-derivative at ``u`` in [0, 1]."""
-        return bezier_derivative_matrix(self.degree, np.atleast_1d(np.asarray(u, dtype=np.float64)), order) @ self.control_points
+        u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+        return bezier_derivative_matrix(self.degree, u, order) @ self.control_points
 
     def udot(self, u: np.ndarray) -> np.ndarray:
         """Time-scaling function udot = exp(Q(u)), eq. (8)."""
@@ -335,6 +370,10 @@ class TimeScalingResult:
         if not np.all(np.isfinite(u)) or u[0] < 0.0 or u[-1] > 1.0 or np.any(np.diff(u) <= 0.0):
             raise ValueError("u must be finite, strictly increasing and in [0, 1]")
         arr = _check_path(path, u.shape[0], "path", n_arrays=(3, 4))
+        with np.errstate(over="ignore", invalid="ignore"):  # a non-finite profile fails TimedTrajectory's checks
+            return self._trajectory(u, arr)
+
+    def _trajectory(self, u: np.ndarray, arr: np.ndarray) -> TimedTrajectory:
         X, dX, ddX = arr[0], arr[1], arr[2]
         q = self.q(u)
         dq = self.q(u, 1)
@@ -404,7 +443,13 @@ class TimeScaler:
     conditioned; with them OSQP needed 500-4000 ADMM iterations per QP. The grid is the
     Chebyshev-Lobatto points of [0, 1], where a degree-31 polynomial is well determined by its
     values (condition 7 at k = 50 against ~1e3 on a uniform grid), so bounds imposed at the grid
-    also hold in between; both ends are grid points, where eq. (13) acts.
+    nearly hold in between (measured on a 10x finer grid: eq. (14) exceeded by at most 3.7%); both
+    ends are grid points, where eq. (13) acts.
+
+    State: the OSQP instance and its data arrays are reused by every :meth:`solve` (one scaler
+    per thread; not thread-safe). Each solve starts from zero warm-start duals and OSQP's rho is
+    fixed, so a result depends only on the call's inputs (a reused and a fresh scaler agree to
+    ~1e-12), not on earlier calls.
     """
 
     def __init__(self, config: TimeScalingConfig | None = None, limits: TimeScalingLimits | None = None) -> None:
@@ -494,8 +539,6 @@ class TimeScaler:
         A[self._row_sigma, isg] = 1.0
         mask[self._row_sigma, isg] = True
         a_rows, a_ptr, self._a_flat = _csc_pattern(mask)
-        self._A = A
-        self._blk = blk
         pmask = np.zeros((nx, nx), dtype=bool)
         pmask[:nw, :nw] = np.triu(np.ones((nw, nw), dtype=bool))
         pmask[iq : iq + k, iq : iq + k] = eye.astype(bool)
@@ -503,12 +546,11 @@ class TimeScaler:
         p_rows, p_ptr, self._p_flat = _csc_pattern(pmask)
         # OSQP's absolute dual tolerance is compared with the cost gradient, so the cost (eq. 11
         # normalised by v_target^2, grid weights ~1/k) is multiplied by k to get O(1) entries.
-        self._fs = float(k) * config.cost_scale
+        self._fs = float(k)
         P = np.zeros((nx, nx))
         P[isg, isg] = 1e-8  # keeps the sigma column strictly convex
         P[:nw, :nw] = 2.0 * self._fs * self._S
         P[iq : iq + k, iq : iq + k] = np.diag(2.0 * self._fs * wq)
-        self._P = P
         self._m, self._nx = m, nx
         self._lo = np.zeros(m)
         self._hi = np.zeros(m)
@@ -516,12 +558,31 @@ class TimeScaler:
         self._lo[self._rows_up] = self._lo[self._rows_lo] = -np.inf
         self._hi[self._rows_up] = self._hi[self._rows_lo] = 1.0
         self._lo[self._rows_speed], self._hi[self._rows_speed] = -1.0, 1.0
-        P_csc = sp.csc_matrix((P.ravel()[self._p_flat], p_rows, p_ptr), shape=(nx, nx))
-        A_csc = sp.csc_matrix((A.ravel()[self._a_flat], a_rows, a_ptr), shape=(m, nx))
+        # Positions in the CSC data arrays of the entries that change between QPs, so that an
+        # iteration writes only those (the sparsity pattern never changes).
+        a_pos = np.full(m * nx, -1, dtype=np.int64)
+        a_pos[self._a_flat] = np.arange(self._a_flat.size)
+        p_pos = np.full(nx * nx, -1, dtype=np.int64)
+        p_pos[self._p_flat] = np.arange(self._p_flat.size)
+        r_up = np.arange(self._rows_up.start, self._rows_up.stop)
+        r_lo = np.arange(self._rows_lo.start, self._rows_lo.stop)
+        r_sp = np.arange(self._rows_speed.start, self._rows_speed.stop)
+        col_d = idq + np.tile(np.arange(k), 3)
+        self._ia_up = a_pos[r_up * nx + col_d]
+        self._ia_lo = a_pos[r_lo * nx + col_d]
+        self._ia_sig_up = a_pos[r_up * nx + isg]
+        self._ia_sig_lo = a_pos[r_lo * nx + isg]
+        self._ia_sig_sp = a_pos[r_sp * nx + isg]
+        self._ip_diag_q = p_pos[np.arange(iq, iq + k) * (nx + 1)]
+        self._Ax = A.ravel()[self._a_flat].copy()
+        self._Px = P.ravel()[self._p_flat].copy()
+        P_csc = sp.csc_matrix((self._Px.copy(), p_rows, p_ptr), shape=(nx, nx))
+        A_csc = sp.csc_matrix((self._Ax.copy(), a_rows, a_ptr), shape=(m, nx))
         self._solver = osqp.OSQP()
         self._solver.setup(P_csc, np.zeros(nx), A_csc, self._lo.copy(), self._hi.copy(),
                            eps_abs=config.osqp_eps, eps_rel=config.osqp_eps, max_iter=config.osqp_max_iter,
-                           polishing=config.osqp_polish, warm_starting=True, verbose=False)
+                           polishing=config.osqp_polish, warm_starting=True, verbose=False, rho=config.osqp_rho,
+                           adaptive_rho=False)
 
     @property
     def u_grid(self) -> np.ndarray:
@@ -562,10 +623,16 @@ class TimeScaler:
         a0 = _check_scalar("a0", a0)
         v_target = _check_scalar("v_target", v_target, positive=True)
         arr = _check_path(path, self._k)
-        dX, ddX, dddX = arr[1], arr[2], arr[3]
-        k, nw = self._k, self._nw
-        V0, V1, wq = self._V0, self._V1, self._wq
+        # Extreme inputs (e.g. a0 >> 0 at v0 ~ 0 needs Q'(0) ~ a0 |X'| / v0^2) can overflow exp(Q);
+        # such profiles are rejected by the merit (non-finite) instead of raising or warning.
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._solve_checked(arr, v0, a0, v_target, limits)
 
+    def _solve_checked(self, arr: np.ndarray, v0: float, a0: float, v_target: float,
+                       limits: TimeScalingLimits) -> TimeScalingResult:
+        """Body of :meth:`solve` after input validation."""
+        cfg = self.config
+        dX, ddX, dddX = arr[1], arr[2], arr[3]
         s, ds = speed_derivatives(dX, ddX)
         _, dth, ddth = heading_derivatives(dX, ddX, dddX)
         v_cap = min(v_target, limits.v_max)
@@ -596,35 +663,41 @@ class TimeScaler:
             return self._result(w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", reason,
                                 converged=False)
 
-        lo, hi, A, P = self._lo, self._hi, self._A, self._P
-        iq, idq, isg, fs = self._iq, self._idq, self._isg, self._fs
-        lo[: self._n_eq] = hi[: self._n_eq] = bc
-        lo[self._rows_lift_q] = hi[self._rows_lift_q] = q0
+        return self._scp(w, bc, geo, lim, v_target, speed_bound, limits)
+
+    def _scp(self, w: np.ndarray, bc: np.ndarray, geo: dict, lim: np.ndarray, v_target: float,
+             speed_bound: float, limits: TimeScalingLimits) -> TimeScalingResult:
+        """SCP loop from the eq.-(13)-consistent initial coefficients ``w`` (see class docstring)."""
+        cfg = self.config
+        k, nw = self._k, self._nw
+        V0, V1, wq, S = self._V0, self._V1, self._wq, self._S
+        lo, hi, Ax, Px = self._lo, self._hi, self._Ax, self._Px
+        iq, isg, fs = self._iq, self._isg, self._fs
+        q0 = geo["q0"]
         mu = cfg.penalty_weight
         ba = 1.0 - cfg.constraint_margin  # grid bound of the QP rows of eqs. (14)/(15)
         log_cap = geo["log_cap"]
         log_cap_qp = log_cap + math.log1p(-cfg.constraint_margin)  # same margin on eq. (12)
+        # Excess of the current point over a QP bound up to `relax` is QP round-off: the bound is
+        # moved to the current point. Beyond it the elastic sigma takes it at a cost (a sigma
+        # column with a cost but no entries would only spoil OSQP's scaling).
         relax = cfg.constraint_margin + 0.5 * cfg.feasibility_tolerance
         p_acc, qd_acc, inv_lim = geo["p"], geo["qd"], geo["inv_lim"][:, None]
         rows_up, rows_lo, rows_speed = self._rows_up, self._rows_lo, self._rows_speed
-        acc_cols = slice(idq, idq + k)
         q_cols = slice(iq, iq + k)
-        diag_q = np.arange(iq, iq + k)
         q_vec = np.zeros(self._nx)
-        S = self._S
-        blk = self._blk
 
         phi, viol = self._merit(w, geo)
+        if not math.isfinite(phi):
+            return self._result(w, geo, lim, v_target, speed_bound, limits, 0, "infeasible",
+                                "the eq. (13) start state cannot be fitted by exp(Q(u)) without overflow", False)
         delta = cfg.trust_region_initial
         lam = cfg.proximal_weight
-        lam_w = cfg.proximal_weight_slope
-        diag_w = np.arange(nw)
-        S_diag = np.diag(S).copy()
         eps = cfg.osqp_eps_initial
-        self._solver.update_settings(eps_abs=eps, eps_rel=eps)
-        warm_x = np.concatenate((w, q0 + V0 @ w, V1 @ w, [0.0]))
+        self._solver.update_settings(eps_abs=eps, eps_rel=0.1 * eps)
         warm_y = np.zeros(self._m)
-        status, reason, converged = "max_iterations", f"no convergence within {cfg.max_iterations} SCP iterations", False
+        status, reason = "max_iterations", f"no convergence within {cfg.max_iterations} SCP iterations"
+        converged = False
 
         def tighten() -> bool:
             """Inexact SCP: early QPs are solved loosely; tighten OSQP before claiming convergence."""
@@ -632,52 +705,45 @@ class TimeScaler:
             if eps <= cfg.osqp_eps:
                 return False
             eps = max(eps * 0.1, cfg.osqp_eps)
-            self._solver.update_settings(eps_abs=eps, eps_rel=eps)
+            self._solver.update_settings(eps_abs=eps, eps_rel=0.1 * eps)
             return True
 
-        it = 0
+        it = stuck = 0
         for it in range(1, cfg.max_iterations + 1):
-            # Convex restriction of eqs. (14)/(15) at the current point (convex-concave
-            # procedure): with L = lim exp(-2Q) the exact constraint is |p + q Q'| <= L, linear
-            # in Q' with a convex right side in Q; its tangent at Q_bar under-estimates it, so
-            # every QP point with sigma = 0 satisfies the true eqs. (14)/(15) at the grid.
-            # Rows divided by L_bar: +-(p + q Q') / L_bar + 2 (Q - Q_bar) <= ba.
+            # The QP is written in the step (dw, dQg, dDg, sigma) from the current point, so row
+            # values are O(step) and OSQP's relative tolerance stays meaningful.
+            # Convex restriction of eqs. (14)/(15) (convex-concave procedure): with
+            # L = lim exp(-2Q) the exact constraint is |p + q Q'| <= L, linear in Q' with a convex
+            # right side in Q; its tangent at Q_bar under-estimates it, so every QP point with
+            # sigma = 0 satisfies the true eqs. (14)/(15) at the grid. Rows divided by L_bar:
+            # +-(g_bar + q/L_bar dQ') + 2 dQ <= ba.
             Q = q0 + V0 @ w
             scale = np.exp(2.0 * Q) * inv_lim  # 1 / L_bar, (3, k)
             g = scale * (p_acc + qd_acc * (V1 @ w))  # current normalised values, (3, k)
-            coef = (scale * qd_acc).reshape(3 * k, 1) * blk
-            A[rows_up, acc_cols] = coef
-            A[rows_lo, acc_cols] = -coef
-            base = ba + 2.0 * Q
-            hi[rows_up] = (base - scale * p_acc).ravel()
-            hi[rows_lo] = (base + scale * p_acc).ravel()
-            # Excess of the current point over the QP bounds. Up to `relax` (the grid margin, at
-            # least 10 OSQP tolerances) it is only QP round-off, and the bound is moved to the
-            # current point; beyond it the elastic sigma takes it (at sigma = 1 the current
-            # point satisfies every row) at a cost. A sigma column with a cost but (near-)zero
-            # entries would spoil OSQP's scaling (measured: 10x more ADMM iterations).
+            coef = (scale * qd_acc).ravel()
+            Ax[self._ia_up] = coef
+            Ax[self._ia_lo] = -coef
             ex_up = np.maximum(g - ba, 0.0).ravel()
             ex_lo = np.maximum(-g - ba, 0.0).ravel()
             ex_speed = np.maximum(Q - log_cap_qp, 0.0)
-            hi[rows_up] += np.minimum(ex_up, relax)
-            hi[rows_lo] += np.minimum(ex_lo, relax)
+            hi[rows_up] = ba - g.ravel() + np.minimum(ex_up, relax)
+            hi[rows_lo] = ba + g.ravel() + np.minimum(ex_lo, relax)
             ex_up, ex_lo, ex_speed = (np.maximum(e - relax, 0.0) for e in (ex_up, ex_lo, ex_speed))
-            A[rows_up, isg] = -ex_up
-            A[rows_lo, isg] = -ex_lo
-            A[rows_speed, isg] = -ex_speed
+            Ax[self._ia_sig_up] = -ex_up  # at sigma = 1 the current point satisfies every row
+            Ax[self._ia_sig_lo] = -ex_lo
+            Ax[self._ia_sig_sp] = -ex_speed
             q_vec[isg] = fs * mu if (ex_up.any() or ex_lo.any() or ex_speed.any()) else 0.0
-            lo[rows_speed] = Q - delta
-            hi[rows_speed] = np.maximum(np.minimum(Q + delta, log_cap_qp), np.minimum(Q, log_cap_qp + relax))
-            bbar = geo["s_over_vt"] * np.exp(Q)  # Gauss-Newton: r = bbar (1 + Q - Q_bar) - 1
-            h = bbar * (1.0 - Q) - 1.0
-            # Proximal (Levenberg-Marquardt) term lam * mean_j (Q_j - Q_bar_j)^2: damps the step
-            # like the trust region and makes the QP better conditioned for ADMM.
-            P[diag_q, diag_q] = 2.0 * fs * wq * bbar * bbar + 2.0 * lam
-            q_vec[q_cols] = 2.0 * fs * wq * bbar * h - 2.0 * lam * Q
-            P[diag_w, diag_w] = 2.0 * fs * (S_diag + lam_w)
-            q_vec[:nw] = -2.0 * fs * lam_w * w
-            self._solver.update(q=q_vec, l=lo, u=hi, Px=P.ravel()[self._p_flat], Ax=A.ravel()[self._a_flat])
-            self._solver.warm_start(x=warm_x, y=warm_y)
+            # eq. (12) and the trust region, both on dQ(u_j).
+            lo[rows_speed] = -delta - ex_speed  # keeps lo <= hi and sigma = 1, dQ = 0 feasible
+            hi[rows_speed] = np.maximum(np.minimum(delta, log_cap_qp - Q), np.minimum(0.0, relax + log_cap_qp - Q))
+            # Gauss-Newton of eq. (11): r = bbar (1 + dQ) - 1; proximal (Levenberg-Marquardt)
+            # term lam * mean_j dQ_j^2 damps the step and conditions the QP for ADMM.
+            bbar = geo["s_over_vt"] * np.exp(Q)
+            Px[self._ip_diag_q] = 2.0 * fs * wq * bbar * bbar + 2.0 * lam
+            q_vec[q_cols] = 2.0 * fs * wq * bbar * (bbar - 1.0)
+            q_vec[:nw] = 2.0 * fs * (S @ w)
+            self._solver.update(q=q_vec, l=lo, u=hi, Px=Px, Ax=Ax)
+            self._solver.warm_start(x=np.zeros(self._nx), y=warm_y)
             res = self._solver.solve(raise_error=False)
             x = res.x
             if res.info.status_val not in _SOLVED or x is None or not np.all(np.isfinite(x)):
@@ -687,14 +753,17 @@ class TimeScaler:
                     status, reason = "qp_failed", f"OSQP failed ({res.info.status}) and the trust region collapsed"
                     break
                 continue
-            w_qp = x[:nw] + self._E_pinv @ (bc - self._E @ x[:nw])  # eq. (13) exactly, not to OSQP tolerance
-            dw = w_qp - w
+            # Only a QP solved to tolerance can certify stationarity; a truncated ADMM run
+            # (max_iter) still gives a usable step for the line search below.
+            qp_exact = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+            dw = x[:nw] + self._E_pinv @ (-(self._E @ x[:nw]))  # keep eq. (13) exact, not to OSQP tolerance
             dQ = V0 @ dw
             g_step = scale * qd_acc * (V1 @ dw)
             step = float(np.max(np.abs(dQ)))
             # Backtracking along the QP step on the exact-penalty merit; the convex model's
             # prediction uses the violation of the convex restriction (an upper bound).
             accepted = False
+            predicted = 0.0
             for t in (1.0, 0.5, 0.25):
                 r_lin = bbar * (1.0 + t * dQ) - 1.0
                 w_t = w + t * dw
@@ -709,30 +778,33 @@ class TimeScaler:
                     accepted = True
                     break
             if not accepted:
-                if predicted <= 1e-9 + 1e-6 * phi and t == 1.0 and not tighten():
-                    converged = True  # the exact QP predicts no decrease: stationary point
+                if qp_exact and t == 1.0 and predicted <= 1e-9 + 1e-6 * phi and not tighten():
+                    converged = True  # the accurate QP predicts no decrease: stationary point
                     break
                 delta *= 0.25
                 lam = max(lam * 4.0, 1e-3)
-                lam_w = max(lam_w * 4.0, 1e-6)
                 tighten()
                 if delta < cfg.trust_region_min:
-                    converged = eps <= cfg.osqp_eps  # no decrease possible at this resolution
+                    status = "stalled"
+                    reason = "trust region collapsed without a certified stationary point (inexact QPs)"
                     break
                 continue
             dphi = phi - phi_t
+            # Infeasibility detection: the elastic phase has stopped reducing the violation.
+            stuck = stuck + 1 if viol_t > cfg.feasibility_tolerance and viol_t > 0.95 * viol else 0
             w, phi, viol = w_t, phi_t, viol_t
-            warm_x, warm_y = (x, res.y) if t == 1.0 else (np.concatenate((w, q0 + V0 @ w, V1 @ w, [0.0])), res.y)
+            if stuck >= 2:
+                status, reason = "infeasible", "the violation of eqs. (12)/(14)/(15) stopped decreasing"
+                break
+            warm_y = res.y
             if t < 1.0 or ratio < 0.25:
                 delta = max(0.25 * delta, t * step)
                 lam = max(lam * 4.0, 1e-3)
-                lam_w = max(lam_w * 4.0, 1e-6)
             elif ratio > 0.75:
-                lam *= cfg.proximal_decrease
-                lam_w *= cfg.proximal_decrease
+                lam *= 0.3
                 if step >= 0.99 * delta:
                     delta = min(2.0 * delta, cfg.trust_region_max)
-            if t * step <= cfg.step_tolerance and abs(dphi) <= cfg.objective_tolerance * (phi + 1e-6):
+            if qp_exact and t * step <= cfg.step_tolerance and abs(dphi) <= cfg.objective_tolerance * (phi + 1e-6):
                 if not tighten():
                     converged = True
                     break
@@ -757,16 +829,15 @@ class TimeScaler:
         }
         rel = max(float(np.max(np.abs(g))) - 1.0, float(np.max(v / speed_bound)) - 1.0, 0.0)
         feasible = rel <= self.config.feasibility_tolerance
-        if converged:
-            if feasible:
-                status, reason = "converged", ""
-            else:
-                status = "infeasible"
-                reason = (f"SCP stopped with a max relative violation of eqs. (12)/(14)/(15) of {rel:.3g} "
-                          f"(> feasibility_tolerance {self.config.feasibility_tolerance}): the path cannot be "
-                          f"driven from v0 within the limits")
-        elif status == "max_iterations" and not feasible:
-            reason += f"; last iterate violates the bounds by {rel:.3g} (relative)"
+        if converged and feasible:
+            status, reason = "converged", ""
+        elif not feasible and status != "start_infeasible":
+            cause = "at a stationary point" if converged else f"({status}: {reason})"
+            reason = (f"SCP stopped {cause} with a max relative violation of "
+                      f"eqs. (12)/(14)/(15) of {rel:.3g} > feasibility_tolerance "
+                      f"{self.config.feasibility_tolerance}: the path cannot be driven from (v0, a0) within "
+                      f"the limits")
+            status = "infeasible"
         r = v - v_target
         c = self._control_points(w, geo["q0"])
         c.flags.writeable = False
