@@ -74,6 +74,9 @@ from planners.velocity_obstacle import (
 VEHICLE_LENGTH = 5.0
 VEHICLE_WIDTH = 2.0
 LANE_WIDTH = 4.0
+PLAN_CHECK_SHRINK = 0.9
+"""The final-trajectory check uses the VO ellipse shrunk by this factor: the VO keeps a 10 %
+margin, so a plan that follows at the VO boundary is not flagged by rounding."""
 
 Selector = Callable[[np.ndarray, CandidateSet], np.ndarray | None]
 """A primitive selector (section III-B/C): (paper feature vector, candidate family) -> family
@@ -93,6 +96,9 @@ class PlannerConfig:
     min_passing_speed_gain: float = 2.5  # [m/s] an overtake must be driven this much faster than the overtaken vehicle
     fallback_deceleration: float = 3.0  # [m/s^2] SLOW-DOWN braking profile when no plan is admissible
     emergency_ttc: float = 1.5  # [s] below this time to collision with nothing admissible: SYSTEM-STOP
+    creep_speed: float = 1.0  # [m/s] below this speed a start-up uses a constant-acceleration profile
+    creep_acceleration: float = 1.5  # [m/s^2] acceleration of that start-up profile
+    plan_check_horizon: float = 3.0  # [s] the time-scaled plan is checked against the traffic this far ahead
     primitives: PrimitiveConfig = field(default_factory=PrimitiveConfig)
     vo: VelocityObstacleConfig = field(default_factory=lambda: VelocityObstacleConfig(s_min=0.0, s_max=1.5, horizon=2.5))
     time_scaling: TimeScalingConfig = field(default_factory=TimeScalingConfig)
@@ -103,7 +109,7 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         for name, lo, hi in (
             ("desired_speed", 0.5, 40.0), ("replan_period", 0.01, 10.0), ("overtake_min_scale", 0.0, 2.0),
-            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0),
+            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0), ("plan_check_horizon", 0.0, 60.0), ("creep_speed", 0.0, 10.0), ("creep_acceleration", 0.1, 10.0),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
@@ -138,6 +144,7 @@ class CandidateEvaluation:
     best_overtake: int | None  # family index of the optimal feasible overtaking candidate
     front: int | None  # index (among present traffic) of the vehicle to overtake
     assessment: Any  # planners.behaviour.Assessment
+    pass_lane: int = 0  # lane index the overtaking candidates pass in
 
     @property
     def feasible(self) -> bool:
@@ -182,17 +189,35 @@ def candidate_scales(
     return resultant_scale(lo, hi, config.vo.s_min, config.vo.s_max)
 
 
+def trajectory_collides(traj: TimedTrajectory, traffic_position: np.ndarray, traffic_velocity: np.ndarray,
+                        semi_axes: np.ndarray, horizon: float) -> bool:
+    """Whether the time-parameterised plan enters any traffic vehicle's ellipse within ``horizon`` s
+    (constant-velocity prediction at the plan's own times): the check of the final trajectory."""
+    if len(traffic_position) == 0:
+        return False
+    keep = traj.t <= horizon
+    t = traj.t[keep]
+    ego = np.stack([traj.x[keep], traj.y[keep]], axis=1)  # (k, 2)
+    other = traffic_position[:, None, :] + t[None, :, None] * traffic_velocity[:, None, :]  # (n, k, 2)
+    rel = (ego[None] - other) / semi_axes
+    return bool((np.hypot(rel[..., 0], rel[..., 1]) < 1.0).any())
+
+
 def braking_trajectory(path_xy: np.ndarray, v0: float, a0: float, deceleration: float, v_end: float) -> TimedTrajectory:
-    """SLOW-DOWN fallback: brake along ``path_xy`` (k, 2) at ``deceleration`` from ``v0`` to ``v_end`` (or standstill)."""
+    """SLOW-DOWN fallback: brake along ``path_xy`` (k, 2) at ``deceleration`` from ``v0`` to ``v_end`` (or standstill);
+    with ``v_end > v0`` it is the start-up profile instead: accelerate at ``deceleration`` up to ``v_end``."""
     seg = np.hypot(*np.diff(path_xy, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
-    v_end = min(max(v_end, 0.0), v0)
-    v = np.sqrt(np.maximum(v0**2 - 2.0 * deceleration * s, v_end**2))
+    v_end = max(v_end, 0.0)
+    if v_end > v0:
+        v = np.sqrt(np.minimum(v0**2 + 2.0 * deceleration * s, v_end**2))
+    else:
+        v = np.sqrt(np.maximum(v0**2 - 2.0 * deceleration * s, v_end**2))
     stopped = v < 1e-3
     v_mid = 0.5 * (v[1:] + v[:-1])
     dt = np.where(v_mid > 1e-3, seg / np.maximum(v_mid, 1e-3), 0.1)
     t = np.concatenate([[0.0], np.cumsum(dt)])
-    a = np.where(v > v_end + 1e-6, -deceleration, 0.0)
+    a = np.where(np.abs(v - v_end) > 1e-6, np.sign(v_end - v0) * deceleration, 0.0)
     heading = np.unwrap(np.arctan2(*np.diff(path_xy, axis=0).T[::-1]))
     heading = np.concatenate([heading, heading[-1:]])
     keep = ~stopped | (np.arange(len(v)) == np.argmax(stopped))
@@ -247,9 +272,11 @@ class PaperPlanner:
         self.prev: tuple[float, float, float] | None = None  # speed, heading, steering of the last step
         self.last_action = np.zeros(2)
         self.home_lane: int | None = None
+        self.pass_lane: int | None = None
         self.fallbacks = 0
         self.replans = 0
         self.widenings = 0
+        self.creeps = 0
         self.last_info: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ SB3 interface
@@ -291,6 +318,7 @@ class PaperPlanner:
             "fallbacks": self.fallbacks,
             "replans": self.replans,
             "widenings": self.widenings,
+            "creeps": self.creeps,
             "plan_kind": None if self.plan is None else self.plan.kind,
         })
         return np.asarray(action, dtype=np.float64)
@@ -322,18 +350,25 @@ class PaperPlanner:
         running_overtake = self.broker.state is BrokerState.RUN_OVERTAKE
         if self.home_lane is None:  # the lane of the slow traffic; every manoeuvre returns to it
             self.home_lane = assess(d, LANE_WIDTH, self.lanes_count, self.config.assessment).ego_lane
-        ev = self._evaluate_situation(d, obs, self.home_lane, running_overtake)
+        ev = self._evaluate_situation(d, obs, self.home_lane, running_overtake,
+                                      self.pass_lane if running_overtake else None)
         pos, vel = self._traffic(d)
         home_y = LANE_WIDTH * self.home_lane
         event = self._broker_event(ev.assessment, ev.feasible, running_overtake, pos, vel, home_y, d)
         state = self.broker.step(event)
+        if state is BrokerState.RUN_OVERTAKE and not running_overtake:
+            self.pass_lane = ev.pass_lane  # the side is kept for the whole manoeuvre
         passed = ev.front is None or pos[ev.front, 0] < -(VEHICLE_LENGTH + self.config.pass_margin)
+        family, s_res, searched, v_nom = ev.family, ev.s_res, ev.searched, ev.nominal_speed
         if state is BrokerState.RUN_OVERTAKE and not passed:
-            overtaking = ev.searched[ev.family.kind[ev.searched] == OVERTAKE]
-            choice = ev.best_overtake if ev.best_overtake is not None else self._any(overtaking, ev.s_res)
+            overtaking = searched[family.kind[searched] == OVERTAKE]
+            if ev.best_overtake is not None:
+                choice = ev.best_overtake
+            else:  # nothing admissible at the overtaking threshold: the least bad overtaking candidate, or return
+                choice = self._any(overtaking, s_res)
         else:  # (the return leg of a finished pass is lane keeping towards the home lane too)
             choice = 0  # lane keeping: FOLLOW-LANE (s ~ 1) or SLOW-DOWN (s < 1)
-        self.plan = self._time_scale(ev.family, choice, ev.s_res, ev.searched, d, ev.nominal_speed, state)
+        self.plan = self._time_scale(family, choice, s_res, searched, d, v_nom, state, pos, vel)
 
     def evaluate_candidates(self, observation: np.ndarray) -> CandidateEvaluation:
         """Modular control without side effects (III-A to III-D): the candidate family for this
@@ -345,13 +380,27 @@ class PaperPlanner:
         return self._evaluate_situation(d, obs, lane, running_overtake=False)
 
     def _evaluate_situation(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
-                            running_overtake: bool) -> CandidateEvaluation:
+                            running_overtake: bool, pass_lane: int | None = None) -> CandidateEvaluation:
+        """Evaluate the candidates towards ``pass_lane`` (or each adjacent lane, left first) and keep the best side."""
+        lanes = [pass_lane] if pass_lane is not None else [
+            lane for lane in (home_lane - 1, home_lane + 1) if 0 <= lane < self.lanes_count]
+        best: CandidateEvaluation | None = None
+        for lane in lanes:
+            ev = self._evaluate_side(d, obs, home_lane, lane, running_overtake)
+            if best is None or (ev.feasible and not best.feasible) or (
+                ev.feasible and best.feasible
+                and abs(ev.s_res[ev.best_overtake] - 1.0) < abs(best.s_res[best.best_overtake] - 1.0)
+            ):
+                best = ev
+        return best
+
+    def _evaluate_side(self, d: DecodedObservation, obs: np.ndarray, home_lane: int, pass_lane: int,
+                       running_overtake: bool) -> CandidateEvaluation:
         cfg = self.config
         assessment = assess(d, LANE_WIDTH, self.lanes_count, cfg.assessment)
         ego = self._ego_state(d)
         pos, vel = self._traffic(d)
         home_y = LANE_WIDTH * home_lane
-        pass_lane = home_lane - 1 if home_lane >= 1 else home_lane + 1
         front = self._overtaken_vehicle(pos, vel, home_y, include_alongside=running_overtake)
         pass_offset = d.ego_lateral - LANE_WIDTH * pass_lane
         v_nom = cfg.desired_speed
@@ -361,11 +410,14 @@ class PaperPlanner:
         if best is not None and s_res[overtaking[best]] < cfg.overtake_min_scale:
             # Second pass at the speed the first pass could admit: the nominal timing (and the
             # passing-leg length) then matches the speed the overtake would really be driven at.
+            first = (family, searched, s_res, v_nom)
             keep_speed = s_res[0] * v_nom  # lane keeping keeps its cruise-speed verdict
             v_nom = float(max(s_res[overtaking[best]] * v_nom, 0.5))
             family, searched, s_res = self._evaluate(ego, obs, pos, vel, front, home_y, pass_lane, pass_offset, v_nom)
             s_res[0] = keep_speed / v_nom
-            overtaking = searched[family.kind[searched] == OVERTAKE]
+            if not np.isfinite(s_res[family.kind == OVERTAKE]).any():  # nothing at that speed: keep pass 1
+                family, searched, s_res, v_nom = first
+        overtaking = searched[family.kind[searched] == OVERTAKE]
         ok = s_res[overtaking] >= cfg.overtake_min_scale
         if front is not None:
             ok &= s_res[overtaking] * v_nom >= vel[front, 0] + cfg.min_passing_speed_gain
@@ -373,7 +425,7 @@ class PaperPlanner:
         return CandidateEvaluation(
             family=family, searched=searched, s_res=s_res, nominal_speed=v_nom,
             best_overtake=None if best_overtake is None else int(overtaking[best_overtake]),
-            front=front, assessment=assessment,
+            front=front, assessment=assessment, pass_lane=pass_lane,
         )
 
     def _evaluate(self, ego: EgoState, obs: np.ndarray, pos: np.ndarray, vel: np.ndarray, front: int | None,
@@ -459,13 +511,22 @@ class PaperPlanner:
 
     # ------------------------------------------------------------------ time scaling (III-E)
     def _time_scale(self, family: CandidateSet, choice: int, s_res: np.ndarray, searched: np.ndarray,
-                    d: DecodedObservation, v_nom: float, state: BrokerState) -> Plan:
+                    d: DecodedObservation, v_nom: float, state: BrokerState, pos: np.ndarray, vel: np.ndarray) -> Plan:
+        """Time-scale the chosen candidate (eqs. 8-15); a failed or colliding profile becomes the braking fallback."""
         s = float(s_res[choice])
         kind = "overtake" if family.kind[choice] == OVERTAKE else "lane-keep"
         v0 = max(d.ego_speed, 0.1)
         a0 = float(np.clip(self.last_action[0], -self.config.limits.ax_max, self.config.limits.ax_max))
         if state is BrokerState.RUN_FOLLOW_LANE and kind == "lane-keep" and not (s < 1.0):
             s = 1.0 if not math.isnan(s) else s
+        if not math.isnan(s) and s * v_nom > v0 + 0.5 and d.ego_speed < self.config.creep_speed:
+            # Start-up from (near) standstill, where udot = exp(Q(u)) cannot fit: a constant
+            # acceleration profile along the chosen (admissible) candidate, counted as a creep.
+            self.creeps += 1
+            path_xy = family.subset([choice]).derivatives(self._u_out, 0)[0][0]
+            traj = braking_trajectory(path_xy, v0, a0, self.config.creep_acceleration, s * v_nom)
+            if not trajectory_collides(traj, pos, vel, PLAN_CHECK_SHRINK * self.semi_axes, self.config.plan_check_horizon):
+                return Plan(traj, int(choice), kind, s, s_res, searched, family)
         if not math.isnan(s) and s * v_nom > 0.05:
             path = [a[0] for a in family.subset([choice]).derivatives(self.scaler.u_grid, 3)]
             result = self.scaler.solve(path, v0=v0, a0=a0, v_target=s * v_nom)
@@ -473,14 +534,37 @@ class PaperPlanner:
                 out_path = [a[0] for a in family.subset([choice]).derivatives(self._u_out, 2)]
                 try:
                     traj = result.trajectory(self._u_out, out_path)
-                    return Plan(traj, int(choice), kind, s, s_res, searched, family)
                 except ValueError:  # degenerate profile (e.g. udot underflow): fall back below
-                    pass
+                    traj = None
+                if traj is not None and not trajectory_collides(traj, pos, vel, PLAN_CHECK_SHRINK * self.semi_axes, self.config.plan_check_horizon):
+                    return Plan(traj, int(choice), kind, s, s_res, searched, family)
         self.fallbacks += 1
         keep = family.subset([0]).derivatives(self._u_out, 0)[0][0]
-        v_end = 0.0 if math.isnan(s) else s * v_nom
-        traj = braking_trajectory(keep, v0, a0, self.config.fallback_deceleration, v_end)
+        v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
+        v_end = max(v_end, self._follower_speed(d, pos, vel, v0))
+        decel = self._required_deceleration(d, pos, vel)
+        traj = braking_trajectory(keep, v0, a0, decel, v_end)
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
+
+    def _follower_speed(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray, v0: float) -> float:
+        """Speed of a vehicle close behind the ego in its lane (constant-velocity traffic cannot brake):
+        the fallback must not brake below it."""
+        if len(pos) == 0:
+            return 0.0
+        behind = (np.abs(pos[:, 1] - d.ego_lateral) < LANE_WIDTH / 2) & (pos[:, 0] < 0.0) & (pos[:, 0] > -30.0)
+        return float(min(vel[behind, 0].max(), v0)) if behind.any() else 0.0
+
+    def _required_deceleration(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray) -> float:
+        """Braking [m/s^2] for the fallback: the configured rate, or what stops the closing on the vehicle ahead in time."""
+        decel = self.config.fallback_deceleration
+        ahead = (np.abs(pos[:, 1] - d.ego_lateral) < LANE_WIDTH / 2) & (pos[:, 0] > 0.0) if len(pos) else np.zeros(0, bool)
+        if ahead.any():
+            k = int(np.argmin(np.where(ahead, pos[:, 0], np.inf)))
+            closing = d.ego_speed - vel[k, 0]
+            room = pos[k, 0] - self.semi_axes[0] - 1.0
+            if closing > 0.0:
+                decel = max(decel, closing**2 / (2.0 * max(room, 0.5)))
+        return float(min(decel, -self.tracker_config.acceleration_bounds[0]))
 
     def _stop_action(self, d: DecodedObservation) -> np.ndarray:
         """SYSTEM-STOP: brake hard to standstill while holding the lane."""
