@@ -397,6 +397,12 @@ class TimeScalingResult:
 # --------------------------------------------------------------------------------------------
 
 
+def _valid_qp_data(q: np.ndarray, Px: np.ndarray, Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """OSQP's own data check: finite costs and matrix values, no NaN bound, ``lo <= hi``."""
+    finite = np.isfinite(q).all() and np.isfinite(Px).all() and np.isfinite(Ax).all()
+    return bool(finite and not (np.isnan(lo).any() or np.isnan(hi).any()) and (lo <= hi).all())
+
+
 def _csc_pattern(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Row indices, column pointers and flat dense indices of a boolean pattern in CSC order."""
     cols, rows = np.nonzero(mask.T)  # C-order over (col, row): CSC order
@@ -742,6 +748,9 @@ class TimeScaler:
             Px[self._ip_diag_q] = 2.0 * fs * wq * bbar * bbar + 2.0 * lam
             q_vec[q_cols] = 2.0 * fs * wq * bbar * (bbar - 1.0)
             q_vec[:nw] = 2.0 * fs * (S @ w)
+            if not _valid_qp_data(q_vec, Px, Ax, lo, hi):  # OSQP would reject it (and print an error)
+                status, reason = "qp_failed", "non-finite QP data or a lower bound above its upper bound"
+                break
             self._solver.update(q=q_vec, l=lo, u=hi, Px=Px, Ax=Ax)
             self._solver.warm_start(x=np.zeros(self._nx), y=warm_y)
             res = self._solver.solve(raise_error=False)
