@@ -1,0 +1,272 @@
+"""``overtake-bench``: the benchmark harness's command line (also ``python -m benchmarks.cli``).
+
+Subcommands::
+
+    overtake-bench list
+        registered policies, their kind, action config and whether they can run here
+    overtake-bench leaderboard [--policies a,b] [--envs x,y] [--episodes N] [--seed S]
+                               [--workers W] [--backend {local,ray}] [--out results/] [--fresh]
+        every available policy x every env id x N evaluation seeds -> OUT/leaderboard.csv
+        (per episode, the resumable cache), OUT/leaderboard.md (mean and 95 % CI per metric),
+        OUT/leaderboard.png (success vs comfort)
+    overtake-bench ci [--policies a,b] [--thresholds benchmarks/ci_thresholds.json]
+                      [--min-success X] [--max-collision Y] [--episodes N] [--envs x,y]
+        a small fixed suite; exit status 1 if a policy's success rate is below its minimum or its
+        collision rate above its maximum (command-line thresholds override the JSON file)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+DEFAULT_EPISODES = 100
+"""Episodes per (policy, env) of the default leaderboard suite (measured: see leaderboard.md)."""
+DEFAULT_THRESHOLDS = Path(__file__).with_name("ci_thresholds.json")
+
+
+def _csv_list(text: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError("expected a comma-separated list of names")
+    return items
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a rate in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a rate in [0, 1], got {value}")
+    return value
+
+
+def _env_config(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"--env-config must be a JSON object: {exc}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError("--env-config must be a JSON object")
+    return value
+
+
+def _check_names(parser: argparse.ArgumentParser, policies: Sequence[str], envs: Sequence[str]) -> None:
+    import overtake_env
+    from benchmarks.policies import list_policies
+
+    known = list_policies()
+    for p in policies:
+        if p not in known:
+            parser.error(f"unknown policy {p!r}; registered: {', '.join(known)}")
+    for e in envs:
+        if e not in overtake_env.ENV_IDS:
+            parser.error(f"unknown env id {e!r}; expected one of {', '.join(overtake_env.ENV_IDS)}")
+
+
+def _add_suite_arguments(p: argparse.ArgumentParser, episodes: int | None, seed: int | None) -> None:
+    p.add_argument("--policies", type=_csv_list, default=None,
+                   help="comma-separated policy names (default: every registered one that can run here)")
+    p.add_argument("--envs", type=_csv_list, default=None, help="comma-separated env ids (default: all)")
+    p.add_argument("--episodes", type=_positive_int, default=episodes,
+                   help=f"episodes per (policy, env) (default: {episodes})")
+    p.add_argument("--seed", type=_non_negative_int, default=seed,
+                   help=f"offset of the evaluation seeds: episodes use seeds 10000 + SEED + i (default: {seed})")
+    p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
+                   help="parallel worker processes (default: all cores)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local multiprocessing pool or Ray core tasks (default: local)")
+    p.add_argument("--env-config", type=_env_config, default=None, help="JSON env config applied to every env")
+    p.add_argument("--fresh", action="store_true", help="recompute episodes even if they are in the CSV")
+    p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of ``overtake-bench``."""
+    parser = argparse.ArgumentParser(prog="overtake-bench", description="The overtake-env benchmark harness.",
+                                     epilog=__doc__.split("\n\n", 1)[1],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{list,leaderboard,ci}")
+    sub.add_parser("list", help="list registered policies and whether they can run here")
+    lb = sub.add_parser("leaderboard", help="run the leaderboard suite and write csv, md and png")
+    _add_suite_arguments(lb, DEFAULT_EPISODES, 0)
+    lb.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
+    ci = sub.add_parser("ci", help="small fixed suite; non-zero exit if thresholds are violated")
+    _add_suite_arguments(ci, None, None)
+    ci.add_argument("--thresholds", type=Path, default=DEFAULT_THRESHOLDS,
+                    help=f"JSON thresholds file (default: {DEFAULT_THRESHOLDS.name} beside this module)")
+    ci.add_argument("--min-success", type=_rate, default=None, help="minimum success rate for every policy")
+    ci.add_argument("--max-collision", type=_rate, default=None, help="maximum collision rate for every policy")
+    ci.add_argument("--out", type=Path, default=None, help="also write ci.csv and ci.md to this folder")
+    return parser
+
+
+# --------------------------------------------------------------------------- subcommands
+
+def _cmd_list() -> int:
+    from benchmarks.policies import get_policy_spec, list_policies, policy_availability
+
+    import overtake_env
+
+    env0 = next(iter(overtake_env.ENV_IDS))
+    print(f"{'policy':<16} {'kind':<9} {'action':<38} status / description")
+    for name in list_policies():
+        spec = get_policy_spec(name)
+        action = (spec.action_config or {"action": {"type": "continuous", "normalized": False}})["action"]
+        reason = policy_availability(name, env0)
+        status = "ok" if reason is None else f"UNAVAILABLE ({reason})"
+        print(f"{name:<16} {spec.kind:<9} {json.dumps(action):<38} {status}; {spec.description}")
+    return 0
+
+
+def _cmd_leaderboard(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    import overtake_env
+    from benchmarks.leaderboard import write_report
+    from benchmarks.policies import list_policies
+    from benchmarks.runner import run_suite
+
+    envs = args.envs or list(overtake_env.ENV_IDS)
+    policies = args.policies or list_policies()
+    out: Path = args.out
+    csv_path = out / "leaderboard.csv"
+    result = run_suite(policies, envs, args.episodes, args.seed, args.env_config, csv_path, args.backend,
+                       args.workers, progress=not args.no_progress, fresh=args.fresh)
+    if not result.rows:
+        print("[overtake-bench] no policy could run; nothing written", file=sys.stderr)
+        return 1
+    command = "overtake-bench " + shlex.join(["leaderboard", *argv])
+    paths = write_report(result.rows, out, command, result.skipped)
+    print(f"[overtake-bench] {result.computed} episodes run, {result.cached} from cache; wrote {csv_path}, "
+          + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def load_thresholds(path: Path) -> dict[str, Any]:
+    """Read and check a CI thresholds file ({"suite": {...}, "policies": {name: {"min_success", "max_collision"}}})."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"thresholds file {path} does not exist") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"thresholds file {path} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("policies", {}), dict):
+        raise ValueError(f"thresholds file {path} must be an object with a 'policies' object")
+    for name, entry in data.get("policies", {}).items():
+        if not isinstance(entry, dict) or set(entry) - {"min_success", "max_collision", "note"}:
+            raise ValueError(f"{path}: policies.{name} must be an object with keys min_success / max_collision (/ note)")
+        for key in ("min_success", "max_collision"):
+            v = entry.get(key)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1):
+                raise ValueError(f"{path}: policies.{name}.{key} must be null or a rate in [0, 1], got {v!r}")
+    suite = data.get("suite", {})
+    if not isinstance(suite, dict) or set(suite) - {"episodes", "seed", "envs"}:
+        raise ValueError(f"{path}: 'suite' must be an object with keys episodes / seed / envs")
+    return data
+
+
+def _cmd_ci(args: argparse.Namespace, argv: Sequence[str], parser: argparse.ArgumentParser) -> int:
+    import overtake_env
+    from benchmarks.leaderboard import aggregate, write_report
+    from benchmarks.runner import run_suite
+
+    try:
+        data = load_thresholds(args.thresholds)
+    except ValueError as exc:
+        parser.error(str(exc))
+    suite = data.get("suite", {})
+    envs = args.envs or suite.get("envs") or list(overtake_env.ENV_IDS)
+    table = data.get("policies", {})
+    policies = args.policies or [n for n, t in table.items()
+                                 if t.get("min_success") is not None or t.get("max_collision") is not None]
+    if not policies:
+        parser.error("no policy to check: give --policies or thresholds in the JSON file")
+    _check_names(parser, policies, envs)
+    episodes = args.episodes or int(suite.get("episodes", 5))
+    seed = args.seed if args.seed is not None else int(suite.get("seed", 0))
+    csv_path = args.out / "ci.csv" if args.out else None
+    result = run_suite(policies, envs, episodes, seed, args.env_config, csv_path, args.backend, args.workers,
+                       progress=not args.no_progress, fresh=args.fresh)
+    failed = False
+    for (policy, env_id), reason in result.skipped.items():
+        print(f"FAIL {policy} on {env_id}: unavailable: {reason}")
+        failed = True
+    pooled = aggregate([dict(r, env_id="all") for r in result.rows])
+    per_env = aggregate(result.rows)
+    print(f"{'policy':<16} {'env':<22} {'n':>4} {'success':>22} {'collision':>22}")
+    for policy in policies:
+        for env_id in [*envs, "all"]:
+            e = (pooled if env_id == "all" else per_env).get((policy, env_id))
+            if e is not None:
+                print(f"{policy:<16} {env_id:<22} {e['episodes'].n:>4} {e['success'].format():>22} {e['collision'].format():>22}")
+    for policy in policies:
+        e = pooled.get((policy, "all"))
+        if e is None:
+            continue
+        limits = dict(table.get(policy, {}))
+        if args.min_success is not None:
+            limits["min_success"] = args.min_success
+        if args.max_collision is not None:
+            limits["max_collision"] = args.max_collision
+        success, collision = e["success"].value, e["collision"].value
+        checks = []
+        if limits.get("min_success") is not None:
+            ok = success >= limits["min_success"]
+            checks.append(ok)
+            print(f"{'ok  ' if ok else 'FAIL'} {policy}: success rate {success:.3f} (min {limits['min_success']})")
+        if limits.get("max_collision") is not None:
+            ok = collision <= limits["max_collision"]
+            checks.append(ok)
+            print(f"{'ok  ' if ok else 'FAIL'} {policy}: collision rate {collision:.3f} (max {limits['max_collision']})")
+        if not checks:
+            print(f"note {policy}: no threshold set (success {success:.3f}, collision {collision:.3f})")
+        failed |= not all(checks)
+    if args.out and result.rows:
+        write_report(result.rows, args.out, "overtake-bench " + shlex.join(["ci", *argv]), result.skipped, stem="ci")
+    print("ci: FAILED" if failed else "ci: passed")
+    return 1 if failed else 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``overtake-bench`` / ``python -m benchmarks.cli``; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    rest = argv[1:]
+    if args.command == "list":
+        return _cmd_list()
+    if args.command == "leaderboard":
+        import overtake_env
+
+        _check_names(parser, args.policies or [], args.envs or list(overtake_env.ENV_IDS))
+        return _cmd_leaderboard(args, rest)
+    return _cmd_ci(args, rest, parser)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,335 @@
+"""The policy registry of the benchmark harness: name -> factory(env_id, env_config) -> policy.
+
+Every policy has the SB3 shape ``predict(obs, state=None, episode_start=None,
+deterministic=True) -> (action, state)``, may have ``reset()`` (the runner calls it at every
+episode start) and may expose a ``last_info`` dict (the runner reads ``fallbacks`` from it).
+Policies see only the observation; a factory may read the env's public *config* (lanes,
+control period, action bounds) from an env it builds itself.
+
+Each entry also records the action config it needs (merged into the env config by
+:func:`policy_env_config`): ``dqn`` drives highway-env's DiscreteMetaAction, ``ppo``/``sac`` the
+normalised [-1, 1] box, every other policy the default physical box.
+
+Registered names: ``constant-speed``, ``idm-mobil``, ``frenet`` (:mod:`benchmarks.baselines`),
+``heuristic``, ``paper`` (``planners.HeuristicPerturbationPlanner`` / ``planners.PaperPlanner``,
+imported lazily), ``ppo``, ``sac``, ``dqn`` (SB3 checkpoints, loaded lazily).
+
+RL checkpoints: ``<models_dir>/<algo>-<env_id>-seed<k>.zip`` with ``models_dir`` =
+``$OVERTAKE_MODELS_DIR`` or ``results/models`` of the repository; the lowest ``k`` present is
+used. Optional files next to it: ``<stem>.json`` (metadata; if it has ``"env_id"`` or
+``"action"`` keys they must match what the leaderboard runs) and ``<stem>.vecnormalize.pkl``
+(SB3 ``VecNormalize`` statistics, applied to the observation before ``model.predict``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+ACTION_CONTINUOUS = {"action": {"type": "continuous", "normalized": False}}
+"""The env's default physical box [acceleration m/s^2, steering rad]."""
+ACTION_NORMALIZED = {"action": {"type": "continuous", "normalized": True}}
+"""The same box scaled to [-1, 1]^2 (what SB3's continuous agents expect)."""
+ACTION_DISCRETE_META = {"action": {"type": "discrete_meta"}}
+"""highway-env's DiscreteMetaAction (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER)."""
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --seed 0"
+"""How to produce a missing RL checkpoint (quoted in the error message)."""
+
+__all__ = [
+    "ACTION_CONTINUOUS",
+    "ACTION_DISCRETE_META",
+    "ACTION_NORMALIZED",
+    "PolicySpec",
+    "PolicyUnavailable",
+    "SB3Policy",
+    "find_checkpoint",
+    "get_policy_spec",
+    "list_policies",
+    "make_policy",
+    "models_dir",
+    "policy_availability",
+    "policy_env_config",
+    "register_policy",
+]
+
+
+class PolicyUnavailable(RuntimeError):
+    """A registered policy that cannot be built here (missing checkpoint or module); the
+    message says what is missing and how to get it."""
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """One registry entry: factory, the action config the policy needs, its kind
+    (``baseline``, ``planner`` or ``rl``), a one-line description and an availability check."""
+
+    name: str
+    factory: Callable[[str, dict], Any]
+    description: str
+    action_config: dict | None = None
+    kind: str = "baseline"
+    availability: Callable[[str], str | None] | None = None  # env_id -> None if ok, else the reason
+
+
+_REGISTRY: dict[str, PolicySpec] = {}
+
+
+def register_policy(name: str, factory: Callable[[str, dict], Any], *, description: str,
+                    action_config: dict | None = None, kind: str = "baseline",
+                    availability: Callable[[str], str | None] | None = None, overwrite: bool = False) -> PolicySpec:
+    """Add a policy to the registry (``ValueError`` if the name is taken and not ``overwrite``)."""
+    if not isinstance(name, str) or not re.fullmatch(r"[a-z0-9][a-z0-9_.-]*", name):
+        raise ValueError(f"policy name must be lower-case letters, digits, '-', '_' or '.', got {name!r}")
+    if name in _REGISTRY and not overwrite:
+        raise ValueError(f"policy {name!r} is already registered")
+    if not callable(factory):
+        raise TypeError(f"factory of policy {name!r} must be callable, got {type(factory).__name__}")
+    if kind not in ("baseline", "planner", "rl"):
+        raise ValueError(f"policy kind must be 'baseline', 'planner' or 'rl', got {kind!r}")
+    spec = PolicySpec(name, factory, description, action_config, kind, availability)
+    _REGISTRY[name] = spec
+    return spec
+
+
+def list_policies() -> list[str]:
+    """Registered policy names, in registration order."""
+    return list(_REGISTRY)
+
+
+def get_policy_spec(name: str) -> PolicySpec:
+    """The registry entry of ``name``; ``ValueError`` naming the known policies otherwise."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown policy {name!r}; registered policies: {', '.join(_REGISTRY)}")
+    return _REGISTRY[name]
+
+
+def policy_env_config(name: str, env_config: dict | None = None) -> dict:
+    """The env config a policy runs with: ``env_config`` plus the action config the policy needs.
+
+    An ``env_config`` that sets a different action type than the policy needs raises ``ValueError``.
+    """
+    if env_config is not None and not isinstance(env_config, dict):
+        raise TypeError(f"env_config must be a dict or None, got {type(env_config).__name__}")
+    spec = get_policy_spec(name)
+    config = dict(env_config or {})
+    needed = spec.action_config
+    if needed is None:
+        return config
+    given = config.get("action")
+    if given is not None:
+        g = {"normalized": False, **given}
+        n = {"normalized": False, **needed["action"]}
+        if str(g.get("type")).lower() != n["type"] or bool(g["normalized"]) != bool(n["normalized"]):
+            raise ValueError(f"policy {name!r} needs action config {needed['action']}, but env_config sets {given}")
+    config.update(needed)
+    return config
+
+
+def make_policy(name: str, env_id: str, env_config: dict | None = None) -> Any:
+    """Build policy ``name`` for ``env_id`` (``PolicyUnavailable`` if it cannot be built here)."""
+    spec = get_policy_spec(name)
+    return spec.factory(env_id, policy_env_config(name, env_config))
+
+
+def policy_availability(name: str, env_id: str) -> str | None:
+    """None if ``name`` can run on ``env_id`` here, else the reason (cheap: no model is loaded)."""
+    spec = get_policy_spec(name)
+    return spec.availability(env_id) if spec.availability is not None else None
+
+
+# --------------------------------------------------------------------------- helpers
+
+def _config_env(env_id: str, env_config: dict) -> Any:
+    """An unwrapped env of ``env_id`` built only to read its public config."""
+    import gymnasium as gym
+
+    import overtake_env  # noqa: F401  (registers the ids)
+
+    return gym.make(env_id, config=env_config).unwrapped
+
+
+# --------------------------------------------------------------------------- baselines
+
+def _baseline_factory(cls_name: str) -> Callable[[str, dict], Any]:
+    def factory(env_id: str, env_config: dict) -> Any:
+        from benchmarks import baselines
+
+        env = _config_env(env_id, env_config)
+        try:
+            context = baselines.DrivingContext.from_env(env)
+        finally:
+            env.close()
+        return getattr(baselines, cls_name)(context)
+
+    return factory
+
+
+register_policy("constant-speed", _baseline_factory("ConstantSpeedPolicy"),
+                description="zero acceleration, lane keeping (the floor)")
+register_policy("idm-mobil", _baseline_factory("IDMMobilPolicy"),
+                description="highway-env IDM + MOBIL on the observation (home-lane bias, oncoming check)")
+register_policy("frenet", _baseline_factory("FrenetLatticePolicy"),
+                description="Werling et al. 2010 Frenet lattice (quintic d, quartic s), CV collision check")
+
+
+# --------------------------------------------------------------------------- the paper's planners
+
+def _import_planner(cls_name: str) -> Any:
+    """``planners.<cls_name>`` (the package export; ``planners.policy`` as a fallback)."""
+    errors = []
+    for module in ("planners", "planners.policy"):
+        try:
+            mod = __import__(module, fromlist=[cls_name])
+            return getattr(mod, cls_name)
+        except (ImportError, AttributeError) as exc:
+            errors.append(f"{module}: {type(exc).__name__}: {exc}")
+    raise PolicyUnavailable(
+        f"cannot import {cls_name} (tried `from planners import {cls_name}`): " + "; ".join(errors)
+    )
+
+
+def _planner_availability(cls_name: str) -> Callable[[str], str | None]:
+    def check(env_id: str) -> str | None:
+        try:
+            _import_planner(cls_name)
+        except PolicyUnavailable as exc:
+            return str(exc)
+        return None
+
+    return check
+
+
+def _planner_factory(cls_name: str) -> Callable[[str, dict], Any]:
+    def factory(env_id: str, env_config: dict) -> Any:
+        cls = _import_planner(cls_name)
+        return cls(_config_env(env_id, env_config))
+
+    return factory
+
+
+register_policy("heuristic", _planner_factory("HeuristicPerturbationPlanner"), kind="planner",
+                description="paper's pipeline, heuristic perturbation search (Table I baseline)",
+                availability=_planner_availability("HeuristicPerturbationPlanner"))
+register_policy("paper", _planner_factory("PaperPlanner"), kind="planner",
+                description="paper's planner: RCS + SVM-reduced Bezier primitives + VO + SCP time scaling",
+                availability=_planner_availability("PaperPlanner"))
+
+
+# --------------------------------------------------------------------------- SB3 agents
+
+RL_ALGORITHMS = {"ppo": ("PPO", ACTION_NORMALIZED), "sac": ("SAC", ACTION_NORMALIZED), "dqn": ("DQN", ACTION_DISCRETE_META)}
+"""Registry name -> (stable-baselines3 class, action config it was trained with)."""
+
+
+def models_dir() -> Path:
+    """Where RL checkpoints live: ``$OVERTAKE_MODELS_DIR`` or ``<repo>/results/models``."""
+    return Path(os.environ.get("OVERTAKE_MODELS_DIR", REPO_ROOT / "results" / "models"))
+
+
+def find_checkpoint(algo: str, env_id: str, directory: Path | None = None) -> Path:
+    """The checkpoint ``<algo>-<env_id>-seed<k>.zip`` with the lowest k (``PolicyUnavailable`` if none)."""
+    directory = Path(directory) if directory is not None else models_dir()
+    pattern = re.compile(rf"{re.escape(algo)}-{re.escape(env_id)}-seed(\d+)\.zip")
+    found = sorted(
+        (int(m.group(1)), p) for p in (directory.glob(f"{algo}-{env_id}-seed*.zip") if directory.is_dir() else [])
+        if (m := pattern.fullmatch(p.name))
+    )
+    if not found:
+        raise PolicyUnavailable(
+            f"no {algo.upper()} checkpoint for {env_id}: expected {directory / f'{algo}-{env_id}-seed<k>.zip'} "
+            f"(e.g. {directory / f'{algo}-{env_id}-seed0.zip'}) with its metadata json next to it; "
+            f"train one with `{TRAIN_COMMAND.format(algo=algo, env_id=env_id)}`"
+        )
+    return found[0][1]
+
+
+class SB3Policy:
+    """A loaded SB3 model behind the registry's policy interface (observation normalised with
+    the checkpoint's VecNormalize statistics when they were saved next to it)."""
+
+    def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8,
+                 metadata: dict | None = None, path: Path | None = None) -> None:
+        self.model = model
+        self.obs_rms = obs_rms
+        self.clip_obs = clip_obs
+        self.epsilon = epsilon
+        self.metadata = metadata or {}
+        self.path = path
+        self.last_info: dict[str, Any] = {}
+
+    def reset(self) -> None:
+        """SB3 feed-forward policies keep no state between episodes."""
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """``model.predict`` on the (normalised) observation."""
+        o = np.asarray(obs, dtype=np.float32)
+        if self.obs_rms is not None:
+            o = np.clip((o - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
+                        -self.clip_obs, self.clip_obs).astype(np.float32)
+        return self.model.predict(o, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def _rl_availability(algo: str) -> Callable[[str], str | None]:
+    def check(env_id: str) -> str | None:
+        try:
+            find_checkpoint(algo, env_id)
+        except PolicyUnavailable as exc:
+            return str(exc)
+        return None
+
+    return check
+
+
+def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | None = None) -> SB3Policy:
+    """Load the SB3 checkpoint of ``algo`` for ``env_id`` (see the module docstring for the files)."""
+    if algo not in RL_ALGORITHMS:
+        raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
+    path = find_checkpoint(algo, env_id, directory)
+    meta_path = path.with_suffix(".json")
+    metadata: dict = {}
+    if meta_path.is_file():
+        metadata = json.loads(meta_path.read_text())
+        if "env_id" in metadata and metadata["env_id"] != env_id:
+            raise ValueError(f"{meta_path} says env_id {metadata['env_id']!r}, but it is loaded for {env_id!r}")
+        want = RL_ALGORITHMS[algo][1]["action"]
+        if "action" in metadata and {"normalized": False, **metadata["action"]}.get("type") != want["type"]:
+            raise ValueError(f"{meta_path} says action {metadata['action']}, but {algo} runs with {want}")
+    try:
+        import stable_baselines3
+    except ImportError as exc:
+        raise PolicyUnavailable(f"{algo} needs stable-baselines3 (`pip install stable-baselines3`): {exc}") from exc
+    import torch
+
+    torch.set_num_threads(1)  # one episode per worker process; avoid oversubscribing the cores
+    model = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(path), device="cpu")
+    obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
+    stats = path.with_name(path.stem + ".vecnormalize.pkl")
+    if stats.is_file():
+        import pickle
+
+        with stats.open("rb") as fh:
+            vecnorm = pickle.load(fh)  # SB3 VecNormalize.save pickles the wrapper without its venv
+        obs_rms, clip_obs, epsilon = vecnorm.obs_rms, float(vecnorm.clip_obs), float(vecnorm.epsilon)
+    return SB3Policy(model, obs_rms, clip_obs, epsilon, metadata, path)
+
+
+def _rl_factory(algo: str) -> Callable[[str, dict], Any]:
+    def factory(env_id: str, env_config: dict) -> Any:
+        return load_rl_policy(algo, env_id, env_config)
+
+    return factory
+
+
+for _algo, (_cls, _action) in RL_ALGORITHMS.items():
+    register_policy(_algo, _rl_factory(_algo), kind="rl", action_config=_action,
+                    description=f"stable-baselines3 {_cls} checkpoint ({_action['action']})",
+                    availability=_rl_availability(_algo))

@@ -1,0 +1,455 @@
+"""Episode runner of the benchmark harness: one episode -> one row of metrics; suites of
+episodes on a local process pool or on Ray, cached in a per-episode CSV.
+
+Seeds. Evaluation episodes use ``EVAL_SEED_BASE + seed + i`` (i = 0 .. episodes-1, ``seed`` >= 0),
+i.e. seeds >= 10_000; training scripts must draw their env seeds below ``TRAINING_SEED_LIMIT``
+(10_000), so no evaluation scenario is ever seen in training. Episodes are deterministic
+(the env draws from its seeded ``np_random``, the policies are deterministic), so every
+backend gives the same rows for the same seeds.
+
+Metrics of one episode (a row; SI units, column names carry the unit):
+
+* ``success`` (info ``is_success`` at the end), ``collision`` (``crashed``), ``offroad``,
+  ``outcome`` (success / collision / offroad / timeout),
+* ``time_to_complete_s`` (the episode time at success, NaN otherwise), ``mean_speed_mps``,
+  ``progress_m`` (advance along the road), ``min_ttc_s`` (min of info ``min_ttc``; inf if no
+  vehicle ever closed in), ``max_abs_lat_acc_mps2``, ``max_abs_jerk_mps3``,
+* comfort against nuPlan's bounds (:data:`COMFORT_BOUNDS`: longitudinal acceleration in
+  [-4.05, 2.40] m/s^2, |lateral acceleration| <= 4.89 m/s^2, |yaw rate| <= 0.95 rad/s,
+  |longitudinal jerk| <= 4.13 m/s^3), evaluated per control step on the env's finite
+  differences (no smoothing, so stricter than nuPlan's filtered signals):
+  ``comfort_fraction`` (steps within all bounds) and ``comfortable`` (all steps within),
+* ``planning_time_median_s``, ``planning_time_p99_s``: wall time of ``policy.predict``
+  measured by the runner around every call,
+* ``fallbacks``: ``policy.last_info["fallbacks"]`` after the last step (the planners count
+  per episode, reset by ``reset()``); NaN if the policy reports none,
+* ``steps``, ``return``, ``wall_time_s`` and ``cpu_time_s`` (the whole episode, env included;
+  CPU time of the worker process, robust to a loaded machine), ``policy``,
+  ``env_id``, ``seed``, ``config_hash`` (of the effective env config, see :func:`config_hash`),
+  ``version`` (overtake-env's). Only the :data:`TIMING_FIELDS` differ between two runs of the
+  same episode.
+
+Cache. The per-episode CSV is the cache: rows whose (policy, env_id, seed, config_hash) are
+already there are not recomputed; the file is rewritten through a temp file + ``os.replace``
+after every finished chunk, so an interrupted run leaves a valid CSV and resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from benchmarks.policies import make_policy, policy_availability, policy_env_config
+
+EVAL_SEED_BASE = 10_000
+"""First evaluation seed; evaluation seeds are EVAL_SEED_BASE + seed + i."""
+TRAINING_SEED_LIMIT = 10_000
+"""Training must use env seeds < this (disjoint from every evaluation seed)."""
+
+COMFORT_BOUNDS = {
+    "lon_acc_min": -4.05,  # [m/s^2]
+    "lon_acc_max": 2.40,  # [m/s^2]
+    "lat_acc_abs": 4.89,  # [m/s^2]
+    "yaw_rate_abs": 0.95,  # [rad/s]
+    "lon_jerk_abs": 4.13,  # [m/s^3]
+}
+"""nuPlan's ego comfort bounds (``ego_is_comfortable``)."""
+
+ROW_FIELDS = [
+    "policy", "env_id", "seed", "config_hash", "outcome",
+    "success", "collision", "offroad", "comfortable",
+    "time_to_complete_s", "mean_speed_mps", "progress_m", "min_ttc_s",
+    "max_abs_lat_acc_mps2", "max_abs_jerk_mps3", "comfort_fraction",
+    "planning_time_median_s", "planning_time_p99_s", "fallbacks",
+    "steps", "return", "wall_time_s", "cpu_time_s", "version",
+]
+"""Column order of the per-episode CSV."""
+KEY_FIELDS = ("policy", "env_id", "seed", "config_hash")
+TIMING_FIELDS = ("planning_time_median_s", "planning_time_p99_s", "wall_time_s", "cpu_time_s")
+"""Wall-clock columns: the only ones that differ between two runs of the same episode."""
+BOOL_FIELDS = ("success", "collision", "offroad", "comfortable")
+INT_FIELDS = ("seed", "steps")
+STR_FIELDS = ("policy", "env_id", "config_hash", "outcome", "version")
+
+__all__ = [
+    "COMFORT_BOUNDS",
+    "EVAL_SEED_BASE",
+    "EpisodeTask",
+    "ROW_FIELDS",
+    "TRAINING_SEED_LIMIT",
+    "config_hash",
+    "episode_metrics",
+    "evaluation_seeds",
+    "read_rows",
+    "run_episode",
+    "run_episodes",
+    "run_suite",
+    "write_rows_atomic",
+]
+
+
+# --------------------------------------------------------------------------- seeds and keys
+
+def evaluation_seeds(episodes: int, seed: int = 0) -> list[int]:
+    """The fixed evaluation seeds EVAL_SEED_BASE + seed + i, i < episodes (disjoint from training)."""
+    for name, value, low in (("episodes", episodes, 1), ("seed", seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return [EVAL_SEED_BASE + int(seed) + i for i in range(int(episodes))]
+
+
+def config_hash(env_config: dict | None) -> str:
+    """12-hex-digit SHA-1 of the canonical JSON of an effective env config ({} for defaults)."""
+    text = json.dumps(env_config or {}, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode to run: policy name, env id, seed and the user's env config (before the
+    policy's action config is merged in)."""
+
+    policy: str
+    env_id: str
+    seed: int
+    env_config: dict | None = None
+
+    def effective_config(self) -> dict:
+        return policy_env_config(self.policy, self.env_config)
+
+    def key(self) -> tuple[str, str, int, str]:
+        return (self.policy, self.env_id, int(self.seed), config_hash(self.effective_config()))
+
+
+# --------------------------------------------------------------------------- metrics
+
+def _version() -> str:
+    try:
+        import overtake_env
+
+        return str(overtake_env.__version__)
+    except Exception:  # pragma: no cover - the package is always importable in this repo
+        return "unknown"
+
+
+def episode_metrics(infos: Sequence[dict], rewards: Sequence[float], planning_times: Sequence[float],
+                    fallbacks: float = math.nan) -> dict[str, Any]:
+    """Metrics of one episode from its per-step infos, rewards and predict() wall times."""
+    if not infos:
+        raise ValueError("an episode needs at least one step")
+    if not (len(infos) == len(rewards) == len(planning_times)):
+        raise ValueError(f"infos ({len(infos)}), rewards ({len(rewards)}) and planning_times "
+                         f"({len(planning_times)}) must have one entry per step")
+    b = COMFORT_BOUNDS
+    acc = np.array([i["acceleration"] for i in infos], dtype=float)
+    lat = np.array([i["lateral_acceleration"] for i in infos], dtype=float)
+    yaw = np.array([i["yaw_rate"] for i in infos], dtype=float)
+    jerk = np.array([i["jerk"] for i in infos], dtype=float)
+    within = ((acc >= b["lon_acc_min"]) & (acc <= b["lon_acc_max"]) & (np.abs(lat) <= b["lat_acc_abs"])
+              & (np.abs(yaw) <= b["yaw_rate_abs"]) & (np.abs(jerk) <= b["lon_jerk_abs"]))
+    last = infos[-1]
+    success = bool(last["is_success"])
+    collision = any(bool(i["crashed"]) for i in infos)
+    offroad = bool(last["offroad"])
+    outcome = "collision" if collision else "offroad" if offroad else "success" if success else "timeout"
+    times = np.asarray(planning_times, dtype=float)
+    return {
+        "outcome": outcome,
+        "success": success,
+        "collision": collision,
+        "offroad": offroad,
+        "comfortable": bool(within.all()),
+        "time_to_complete_s": float(last["time"]) if success else math.nan,
+        "mean_speed_mps": float(np.mean([i["speed"] for i in infos])),
+        "progress_m": float(last["progress"]),
+        "min_ttc_s": float(min(float(i["min_ttc"]) for i in infos)),
+        "max_abs_lat_acc_mps2": float(np.max(np.abs(lat))),
+        "max_abs_jerk_mps3": float(np.max(np.abs(jerk))),
+        "comfort_fraction": float(np.mean(within)),
+        "planning_time_median_s": float(np.median(times)),
+        "planning_time_p99_s": float(np.percentile(times, 99)),
+        "fallbacks": float(fallbacks),
+        "steps": len(infos),
+        "return": float(np.sum(rewards)),
+    }
+
+
+def _make_env(env_id: str, env_config: dict) -> Any:
+    import gymnasium as gym
+
+    import overtake_env  # noqa: F401  (registers the ids, also in a spawned worker)
+
+    return gym.make(env_id, config=env_config)
+
+
+def _play(env: Any, policy: Any, seed: int) -> dict[str, Any]:
+    """Run one episode of ``policy`` on ``env`` from ``reset(seed=seed)``; return its metrics."""
+    wall_start, cpu_start = time.perf_counter(), time.process_time()
+    obs, _ = env.reset(seed=int(seed))
+    if hasattr(policy, "reset"):
+        policy.reset()
+    infos, rewards, planning_times = [], [], []
+    state, episode_start = None, True
+    while True:
+        start = time.perf_counter()
+        action, state = policy.predict(obs, state=state, episode_start=np.array([episode_start]), deterministic=True)
+        planning_times.append(time.perf_counter() - start)
+        episode_start = False
+        obs, reward, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        rewards.append(float(reward))
+        if terminated or truncated:
+            break
+    last_info = getattr(policy, "last_info", None)
+    fallbacks = math.nan
+    if isinstance(last_info, dict) and last_info.get("fallbacks") is not None:
+        fallbacks = float(last_info["fallbacks"])
+    return {**episode_metrics(infos, rewards, planning_times, fallbacks), "wall_time_s": time.perf_counter() - wall_start,
+            "cpu_time_s": time.process_time() - cpu_start}
+
+
+def _row(task: EpisodeTask, metrics: dict[str, Any]) -> dict[str, Any]:
+    policy, env_id, seed, chash = task.key()
+    row = {"policy": policy, "env_id": env_id, "seed": seed, "config_hash": chash, "version": _version(), **metrics}
+    return {k: row[k] for k in ROW_FIELDS}
+
+
+def run_episode(policy_name: str, env_id: str, seed: int, env_config: dict | None = None) -> dict[str, Any]:
+    """Run one evaluation episode of a registered policy and return its row (see module docstring)."""
+    task = EpisodeTask(policy_name, env_id, int(seed), env_config)
+    config = task.effective_config()
+    env = _make_env(env_id, config)
+    try:
+        policy = make_policy(policy_name, env_id, env_config)
+        return _row(task, _play(env, policy, seed))
+    finally:
+        env.close()
+
+
+# --------------------------------------------------------------------------- workers
+
+_WORKER_CACHE: dict[tuple[str, str, str], tuple[Any, Any]] = {}
+"""Per-process (policy, env_id, config_hash) -> (env, policy): built once per worker."""
+
+
+def _worker_init() -> None:
+    """Pool initializer: one thread per worker (the pool provides the parallelism)."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def run_chunk(tasks: Sequence[EpisodeTask], cache: dict | None = None) -> list[dict[str, Any]]:
+    """Run tasks in this process, reusing one env and one policy per (policy, env, config)
+    from ``cache`` (default: this worker process's cache)."""
+    cache = _WORKER_CACHE if cache is None else cache
+    rows = []
+    for task in tasks:
+        config = task.effective_config()
+        key = (task.policy, task.env_id, config_hash(config))
+        if key not in cache:
+            cache[key] = (_make_env(task.env_id, config), make_policy(task.policy, task.env_id, task.env_config))
+        env, policy = cache[key]
+        try:
+            metrics = _play(env, policy, task.seed)
+        except Exception as exc:  # name the episode: a worker's traceback alone does not
+            raise RuntimeError(f"episode failed: policy {task.policy!r} on {task.env_id!r}, seed {task.seed}: "
+                               f"{type(exc).__name__}: {exc}") from exc
+        rows.append(_row(task, metrics))
+    return rows
+
+
+def _chunks(tasks: Sequence[EpisodeTask], workers: int, chunk_size: int | None) -> list[list[EpisodeTask]]:
+    """Split tasks into chunks of one (policy, env, config) each, about 4 chunks per worker."""
+    groups: dict[tuple, list[EpisodeTask]] = {}
+    for task in tasks:
+        groups.setdefault(task.key()[:2] + (task.key()[3],), []).append(task)
+    if chunk_size is None:
+        chunk_size = max(1, math.ceil(len(tasks) / (4 * max(workers, 1))))
+    out = []
+    for group in groups.values():
+        out.extend(group[i:i + chunk_size] for i in range(0, len(group), chunk_size))
+    return out
+
+
+def _ray_backend(chunks: list[list[EpisodeTask]], workers: int) -> Iterable[list[dict[str, Any]]]:
+    try:
+        import ray
+    except ImportError as exc:
+        raise RuntimeError("the 'ray' backend needs Ray: `pip install ray` (or use --backend local)") from exc
+    if not ray.is_initialized():
+        ray.init(num_cpus=workers, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+    remote_chunk = ray.remote(num_cpus=1)(run_chunk)
+    pending = [remote_chunk.remote(chunk) for chunk in chunks]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
+
+
+def _local_backend(chunks: list[list[EpisodeTask]], workers: int) -> Iterable[list[dict[str, Any]]]:
+    if workers <= 1:
+        cache: dict = {}  # in-process: envs and policies live for this run only
+        try:
+            for chunk in chunks:
+                yield run_chunk(chunk, cache)
+        finally:
+            for env, _ in cache.values():
+                env.close()
+        return
+    # spawn, not fork: a forked torch (SB3 agents) can deadlock, and fresh workers match ray's.
+    with mp.get_context("spawn").Pool(processes=workers, initializer=_worker_init) as pool:
+        yield from pool.imap_unordered(run_chunk, chunks)
+
+
+BACKENDS = ("local", "ray")
+
+
+def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: int = 1,
+                 chunk_size: int | None = None, progress: bool = True,
+                 on_chunk: Callable[[list[dict[str, Any]]], None] | None = None) -> list[dict[str, Any]]:
+    """Run episodes on a backend (``local``: a spawn process pool of ``workers``, serial for 1;
+    ``ray``: Ray core tasks) and return their rows in the order of ``tasks``. ``on_chunk`` is
+    called with the rows of every finished chunk (the suite uses it to checkpoint the CSV)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    tasks = list(tasks)
+    if not tasks:
+        return []
+    chunks = _chunks(tasks, int(workers), chunk_size)
+    source = _ray_backend(chunks, int(workers)) if backend == "ray" else _local_backend(chunks, int(workers))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks), unit="episode", desc=f"{backend} x{workers}", dynamic_ncols=True)
+    by_key: dict[tuple, dict[str, Any]] = {}
+    try:
+        for rows in source:
+            for row in rows:
+                by_key[(row["policy"], row["env_id"], int(row["seed"]), row["config_hash"])] = row
+            if on_chunk is not None:
+                on_chunk(rows)
+            if bar is not None:
+                bar.update(len(rows))
+    finally:
+        if bar is not None:
+            bar.close()
+    return [by_key[t.key()] for t in tasks]
+
+
+# --------------------------------------------------------------------------- CSV cache
+
+def _parse(field_name: str, text: str) -> Any:
+    if field_name in STR_FIELDS:
+        return text
+    if field_name in BOOL_FIELDS:
+        if text not in ("True", "False"):
+            raise ValueError(f"column {field_name!r} must be True or False, got {text!r}")
+        return text == "True"
+    if field_name in INT_FIELDS:
+        return int(text)
+    return float(text) if text != "" else math.nan
+
+
+def read_rows(path: str | Path) -> list[dict[str, Any]]:
+    """Rows of a per-episode CSV written by :func:`write_rows_atomic` ([] if the file is absent)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = set(ROW_FIELDS) - set(reader.fieldnames or [])
+        if missing:
+            raise ValueError(f"{path} is not a leaderboard CSV: missing columns {sorted(missing)}")
+        return [{k: _parse(k, r[k]) for k in ROW_FIELDS} for r in reader]
+
+
+def write_rows_atomic(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Write rows as CSV through a temp file in the same folder and ``os.replace`` (never half-written)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=ROW_FIELDS, extrasaction="ignore", lineterminator="\n")
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+@dataclass
+class SuiteResult:
+    """Rows of a suite (cached + new, for the requested tasks only), how many were computed, and
+    the policies skipped per env with the reason."""
+
+    rows: list[dict[str, Any]]
+    computed: int
+    cached: int
+    skipped: dict[tuple[str, str], str] = field(default_factory=dict)
+
+
+def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, seed: int = 0,
+              env_config: dict | None = None, csv_path: str | Path | None = None, backend: str = "local",
+              workers: int = 1, progress: bool = True, fresh: bool = False,
+              log: Callable[[str], None] = print) -> SuiteResult:
+    """Run ``policies`` x ``env_ids`` x evaluation seeds, resuming from ``csv_path``.
+
+    Unavailable policies (:func:`benchmarks.policies.policy_availability`) are skipped with a
+    note through ``log``. Rows already in the CSV are reused unless ``fresh`` (then recomputed);
+    rows of other suites in the same CSV are kept.
+    """
+    seeds = evaluation_seeds(episodes, seed)
+    skipped: dict[tuple[str, str], str] = {}
+    tasks = []
+    for name in policies:
+        missing = []
+        for env_id in env_ids:
+            reason = policy_availability(name, env_id)
+            if reason is not None:
+                skipped[(name, env_id)] = reason
+                missing.append(env_id)
+                continue
+            tasks.extend(EpisodeTask(name, env_id, s, env_config) for s in seeds)
+        if missing:
+            log(f"[overtake-bench] skipping {name} on {', '.join(missing)}: {skipped[(name, missing[0])]}"
+                + (" (and likewise for the others)" if len(missing) > 1 else ""))
+    existing = [] if csv_path is None else read_rows(csv_path)
+    table = {(r["policy"], r["env_id"], int(r["seed"]), r["config_hash"]): r for r in existing}
+    todo = list(tasks) if fresh else [t for t in tasks if t.key() not in table]
+    cached = len(tasks) - len(todo)
+    if cached:
+        log(f"[overtake-bench] {cached} of {len(tasks)} episodes found in {csv_path}; running {len(todo)}")
+
+    def checkpoint(rows: list[dict[str, Any]]) -> None:
+        for row in rows:
+            table[(row["policy"], row["env_id"], int(row["seed"]), row["config_hash"])] = row
+        if csv_path is not None:
+            write_rows_atomic(csv_path, _sorted_rows(table.values()))
+
+    run_episodes(todo, backend=backend, workers=workers, progress=progress, on_chunk=checkpoint)
+    if csv_path is not None and not todo:
+        write_rows_atomic(csv_path, _sorted_rows(table.values()))
+    return SuiteResult(rows=[table[t.key()] for t in tasks], computed=len(todo), cached=cached, skipped=skipped)
+
+
+def _sorted_rows(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    return sorted(rows, key=lambda r: (r["policy"], r["env_id"], r["config_hash"], int(r["seed"])))

@@ -1,0 +1,354 @@
+"""Tests of the harness: interval maths, aggregation, the resumable atomic CSV cache, the
+local and Ray backends, the policy registry and the overtake-bench CLI."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from benchmarks import leaderboard as L
+from benchmarks import policies as P
+from benchmarks import runner as R
+from benchmarks.cli import load_thresholds, main
+
+
+def _same_row(a: dict, b: dict) -> bool:
+    for k in R.ROW_FIELDS:
+        if k in R.TIMING_FIELDS:
+            continue
+        x, y = a[k], b[k]
+        if isinstance(x, float) and math.isnan(x):
+            if not (isinstance(y, float) and math.isnan(y)):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def _synthetic_row(policy: str, env_id: str, seed: int, success: bool, collision: bool, t: float) -> dict:
+    row = {k: 0.0 for k in R.ROW_FIELDS}
+    row.update(policy=policy, env_id=env_id, seed=seed, config_hash="x", outcome="success" if success else "collision",
+               success=success, collision=collision, offroad=False, comfortable=success,
+               time_to_complete_s=t if success else math.nan, min_ttc_s=math.inf if success else 0.0,
+               steps=10, version="0")
+    return row
+
+
+# --------------------------------------------------------------------------- interval maths
+
+def test_wilson_interval_hand_computation() -> None:
+    # 8 successes in 10, z = 1.959964: p = 0.8, z^2/n = 0.3841459, denominator 1.3841459,
+    # centre = (0.8 + 0.1920730) / 1.3841459 = 0.716741,
+    # half = 1.959964 * sqrt(0.016 + 0.00960365) / 1.3841459 = 1.959964 * 0.1600114 / 1.3841459 = 0.226578,
+    # i.e. [0.490163, 0.943319] (the textbook 8/10 Wilson interval [0.490, 0.943]).
+    low, high = L.wilson_interval(8, 10)
+    assert low == pytest.approx(0.490163, abs=2e-6)
+    assert high == pytest.approx(0.943319, abs=2e-6)
+    # 0 of 10: [0, z^2 / (n + z^2)] = [0, 3.841459 / 13.841459].
+    low, high = L.wilson_interval(0, 10)
+    assert low == 0.0 and high == pytest.approx(3.841459 / 13.841459, abs=1e-6)
+    low, high = L.wilson_interval(10, 10)
+    assert high == 1.0 and low == pytest.approx(1 - 3.841459 / 13.841459, abs=1e-6)
+    assert all(math.isnan(v) for v in L.wilson_interval(0, 0))
+    with pytest.raises(ValueError):
+        L.wilson_interval(3, 2)
+    with pytest.raises(ValueError, match="confidence"):
+        L.wilson_interval(1, 2, confidence=1.5)
+
+
+def test_wilson_interval_coverage_brute_force() -> None:
+    # Coverage of the 95 % interval by exact binomial enumeration: close to nominal (Wilson's point).
+    n, p = 40, 0.3
+    k = np.arange(n + 1)
+    covered = np.array([lo <= p <= hi for lo, hi in (L.wilson_interval(int(i), n) for i in k)])
+    coverage = float(np.sum(stats.binom.pmf(k, n, p)[covered]))
+    assert 0.92 < coverage < 0.98
+
+
+def test_t_interval_matches_scipy_and_drops_nan() -> None:
+    x = np.array([1.0, 2.5, 3.0, 4.5, math.nan, 2.0])
+    e = L.t_interval(x)
+    finite = x[np.isfinite(x)]
+    lo, hi = stats.t.interval(0.95, len(finite) - 1, loc=finite.mean(), scale=stats.sem(finite))
+    assert e.n == 5 and e.value == pytest.approx(finite.mean())
+    assert (e.low, e.high) == (pytest.approx(lo), pytest.approx(hi))
+    single = L.t_interval([3.0])
+    assert single.value == 3.0 and math.isnan(single.low)
+    assert L.t_interval([math.nan]).n == 0
+
+
+def test_bootstrap_median_with_inf() -> None:
+    e = L.bootstrap_interval([1.0, 2.0, 3.0, math.inf, math.inf])
+    assert e.value == 3.0 and e.low <= e.value <= e.high
+    assert L.bootstrap_interval([2.0] * 7).low == 2.0
+    # Reproducible (seeded).
+    assert L.bootstrap_interval([1, 5, 2, 8, 3]) == L.bootstrap_interval([1, 5, 2, 8, 3])
+
+
+def test_aggregate_synthetic_rows() -> None:
+    rows = [_synthetic_row("a", "e", i, success=i < 7, collision=i >= 8, t=10.0 + i) for i in range(10)]
+    rows += [_synthetic_row("b", "e", i, success=True, collision=False, t=5.0) for i in range(4)]
+    agg = L.aggregate(rows)
+    a = agg[("a", "e")]
+    assert a["episodes"].n == 10
+    assert a["success"].value == pytest.approx(0.7)
+    assert (a["success"].low, a["success"].high) == L.wilson_interval(7, 10)
+    assert a["collision"].value == pytest.approx(0.2)
+    # time to complete: successful episodes only (seeds 0..6 -> 10..16 s).
+    assert a["time_to_complete_s"].n == 7 and a["time_to_complete_s"].value == pytest.approx(13.0)
+    assert agg[("b", "e")]["min_ttc_s"].value == math.inf
+    text = L.markdown_report(rows, "overtake-bench leaderboard --x", {("ppo", "e"): "no checkpoint"},
+                             version="9.9", date="2000-01-01")
+    assert "overtake-bench leaderboard --x" in text and "overtake-env 9.9" in text and "2000-01-01" in text
+    assert "| a | e | 10 | 0.70 [0.40, 0.89]" in text
+    assert "`ppo` on `e`: no checkpoint" in text
+
+
+# --------------------------------------------------------------------------- CSV cache
+
+def test_atomic_write_roundtrip_and_no_temp_files(tmp_path: Path) -> None:
+    rows = [_synthetic_row("a", "e", i, success=i % 2 == 0, collision=False, t=3.25) for i in range(5)]
+    path = tmp_path / "out" / "lb.csv"
+    R.write_rows_atomic(path, rows)
+    assert sorted(p.name for p in path.parent.iterdir()) == ["lb.csv"]
+    back = R.read_rows(path)
+    assert len(back) == 5 and all(_same_row(x, y) for x, y in zip(rows, back))
+    assert back[1]["min_ttc_s"] == 0.0 and back[0]["min_ttc_s"] == math.inf
+    with path.open() as fh:
+        assert next(csv.reader(fh)) == R.ROW_FIELDS
+
+
+def test_atomic_write_failure_leaves_old_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "lb.csv"
+    rows = [_synthetic_row("a", "e", i, True, False, 1.0) for i in range(3)]
+    R.write_rows_atomic(path, rows)
+    before = path.read_bytes()
+    calls = {"n": 0}
+    original = csv.DictWriter.writerow
+
+    def failing(self, row):  # noqa: ANN001
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt  # an interrupted run half-way through the file
+        return original(self, row)
+
+    monkeypatch.setattr(csv.DictWriter, "writerow", failing)
+    with pytest.raises(KeyboardInterrupt):
+        R.write_rows_atomic(path, rows + rows)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lb.csv"]
+
+
+def test_resume_skips_finished_episodes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = []
+    real_play = R._play
+
+    def counting(env, policy, seed):  # noqa: ANN001
+        calls.append(seed)
+        return real_play(env, policy, seed)
+
+    monkeypatch.setattr(R, "_play", counting)
+    path = tmp_path / "lb.csv"
+    first = R.run_suite(["constant-speed"], ["overtake-v0"], 3, csv_path=path, progress=False, log=lambda m: None)
+    assert len(calls) == 3 and first.computed == 3 and first.cached == 0
+    second = R.run_suite(["constant-speed"], ["overtake-v0"], 5, csv_path=path, progress=False, log=lambda m: None)
+    assert calls[3:] == [10_003, 10_004] and second.cached == 3
+    third = R.run_suite(["constant-speed"], ["overtake-v0"], 5, csv_path=path, progress=False, log=lambda m: None)
+    assert len(calls) == 5 and third.computed == 0
+    assert [r["seed"] for r in third.rows] == R.evaluation_seeds(5)
+    assert all(_same_row(a, b) for a, b in zip(second.rows, third.rows))
+    # Another env config is another cache key.
+    R.run_suite(["constant-speed"], ["overtake-v0"], 2, env_config={"duration": 20.0}, csv_path=path,
+                progress=False, log=lambda m: None)
+    assert len(calls) == 7 and len(R.read_rows(path)) == 7
+    R.run_suite(["constant-speed"], ["overtake-v0"], 1, csv_path=path, progress=False, fresh=True, log=lambda m: None)
+    assert len(calls) == 8 and len(R.read_rows(path)) == 7
+
+
+def test_evaluation_seeds_are_disjoint_from_training() -> None:
+    seeds = R.evaluation_seeds(100, seed=3)
+    assert seeds[0] == 10_003 and len(seeds) == 100 and min(seeds) >= R.TRAINING_SEED_LIMIT
+    for bad in ((0, 0), (5, -1), (2.5, 0)):
+        with pytest.raises(ValueError):
+            R.evaluation_seeds(*bad)  # type: ignore[arg-type]
+
+
+def test_episode_metrics_comfort_and_outcome() -> None:
+    base = {"acceleration": 0.0, "lateral_acceleration": 0.0, "yaw_rate": 0.0, "jerk": 0.0, "speed": 10.0,
+            "min_ttc": math.inf, "crashed": False, "offroad": False, "is_success": False, "time": 0.1, "progress": 1.0}
+    infos = [dict(base), dict(base, acceleration=2.5), dict(base, jerk=-4.2), dict(base, yaw_rate=0.5, min_ttc=3.0),
+             dict(base, is_success=True, time=0.4, progress=6.0)]
+    m = R.episode_metrics(infos, [0.1] * 5, [0.001, 0.002, 0.003, 0.004, 0.1])
+    assert m["comfort_fraction"] == pytest.approx(3 / 5) and not m["comfortable"]
+    assert m["outcome"] == "success" and m["time_to_complete_s"] == 0.4 and m["min_ttc_s"] == 3.0
+    assert m["max_abs_jerk_mps3"] == 4.2 and m["planning_time_median_s"] == 0.003 and m["steps"] == 5
+    assert math.isnan(m["fallbacks"])
+    crashed = R.episode_metrics([dict(base, crashed=True)], [-2.0], [0.0], fallbacks=2)
+    assert crashed["outcome"] == "collision" and crashed["collision"] and crashed["fallbacks"] == 2.0
+    with pytest.raises(ValueError, match="one entry per step"):
+        R.episode_metrics(infos, [0.0], [0.0])
+
+
+# --------------------------------------------------------------------------- backends
+
+def test_local_pool_equals_serial() -> None:
+    tasks = [R.EpisodeTask("constant-speed", env_id, s) for env_id in ("overtake-v0", "overtake-dense-v0")
+             for s in R.evaluation_seeds(4)]
+    serial = R.run_episodes(tasks, workers=1, progress=False)
+    pooled = R.run_episodes(tasks, workers=2, chunk_size=3, progress=False)
+    assert [r["seed"] for r in pooled] == [t.seed for t in tasks]
+    assert all(_same_row(a, b) for a, b in zip(serial, pooled))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
+def test_ray_backend_equals_local() -> None:
+    import ray
+
+    tasks = [R.EpisodeTask(p, "overtake-twoway-v0", s) for p in ("constant-speed", "idm-mobil")
+             for s in R.evaluation_seeds(3)]
+    local = R.run_episodes(tasks, workers=1, progress=False)
+    try:
+        remote = R.run_episodes(tasks, backend="ray", workers=2, progress=False)
+    finally:
+        ray.shutdown()
+    assert all(_same_row(a, b) for a, b in zip(local, remote))
+
+
+def test_ray_missing_gives_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(RuntimeError, match="pip install ray"):
+        R.run_episodes([R.EpisodeTask("constant-speed", "overtake-v0", 10_000)], backend="ray", progress=False)
+    with pytest.raises(ValueError, match="backend"):
+        R.run_episodes([], backend="dask")
+
+
+# --------------------------------------------------------------------------- registry
+
+def test_registry_names_and_action_configs() -> None:
+    names = P.list_policies()
+    for name in ("constant-speed", "idm-mobil", "frenet", "heuristic", "paper", "ppo", "sac", "dqn"):
+        assert name in names
+    assert P.policy_env_config("dqn", {"duration": 5.0}) == {"duration": 5.0, "action": {"type": "discrete_meta"}}
+    assert P.policy_env_config("ppo")["action"] == {"type": "continuous", "normalized": True}
+    assert "action" not in P.policy_env_config("frenet")
+    with pytest.raises(ValueError, match="needs action config"):
+        P.policy_env_config("sac", {"action": {"type": "discrete_meta"}})
+    with pytest.raises(ValueError, match="unknown policy 'nope'"):
+        P.make_policy("nope", "overtake-v0")
+    with pytest.raises(ValueError, match="already registered"):
+        P.register_policy("frenet", lambda e, c: None, description="")
+
+
+def test_missing_checkpoint_names_file_and_training_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OVERTAKE_MODELS_DIR", str(tmp_path))
+    with pytest.raises(P.PolicyUnavailable) as err:
+        P.make_policy("sac", "overtake-slowdown-v0")
+    message = str(err.value)
+    assert str(tmp_path / "sac-overtake-slowdown-v0-seed0.zip") in message
+    assert "python -m benchmarks.train --algo sac --env overtake-slowdown-v0" in message
+    assert P.policy_availability("sac", "overtake-slowdown-v0") == message
+    # The suite skips it with a note instead of failing.
+    notes = []
+    result = R.run_suite(["sac", "constant-speed"], ["overtake-v0"], 1, progress=False, log=notes.append)
+    assert ("sac", "overtake-v0") in result.skipped and any("skipping sac" in n for n in notes)
+    assert {r["policy"] for r in result.rows} == {"constant-speed"}
+
+
+def test_planner_import_failure_is_reported(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "planners", None)
+    monkeypatch.setitem(sys.modules, "planners.policy", None)
+    reason = P.policy_availability("paper", "overtake-v0")
+    assert reason is not None and "cannot import PaperPlanner" in reason
+    with pytest.raises(P.PolicyUnavailable, match="from planners import PaperPlanner"):
+        P.make_policy("paper", "overtake-v0")
+
+
+def test_rl_checkpoint_loads_and_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    env = gym.make("overtake-v0", config=P.policy_env_config("ppo"))
+    PPO("MlpPolicy", env, n_steps=8, batch_size=8, seed=0, device="cpu",
+        policy_kwargs={"net_arch": [8]}).save(tmp_path / "ppo-overtake-v0-seed2.zip")
+    (tmp_path / "ppo-overtake-v0-seed2.json").write_text(json.dumps(
+        {"env_id": "overtake-v0", "action": {"type": "continuous", "normalized": True}}))
+    monkeypatch.setenv("OVERTAKE_MODELS_DIR", str(tmp_path))
+    assert P.find_checkpoint("ppo", "overtake-v0").name == "ppo-overtake-v0-seed2.zip"
+    row = R.run_episode("ppo", "overtake-v0", 10_000, {"duration": 3.0})
+    assert row["policy"] == "ppo" and row["steps"] >= 1
+    (tmp_path / "ppo-overtake-v0-seed2.json").write_text(json.dumps({"env_id": "overtake-dense-v0"}))
+    with pytest.raises(ValueError, match="env_id"):
+        P.make_policy("ppo", "overtake-v0")
+
+
+# --------------------------------------------------------------------------- CLI
+
+def test_cli_leaderboard_writes_csv_md_png(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    argv = ["leaderboard", "--policies", "constant-speed,idm-mobil", "--envs", "overtake-v0", "--episodes", "2",
+            "--workers", "1", "--out", str(tmp_path), "--no-progress"]
+    assert main(argv) == 0
+    rows = R.read_rows(tmp_path / "leaderboard.csv")
+    assert len(rows) == 4 and {r["policy"] for r in rows} == {"constant-speed", "idm-mobil"}
+    md = (tmp_path / "leaderboard.md").read_text()
+    import overtake_env
+
+    assert "overtake-bench leaderboard --policies constant-speed,idm-mobil" in md
+    assert f"overtake-env {overtake_env.__version__}" in md and "| constant-speed | overtake-v0 | 2 |" in md
+    png = (tmp_path / "leaderboard.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(argv) == 0  # resumed: nothing recomputed
+    assert "0 episodes run, 4 from cache" in capsys.readouterr().out
+
+
+def test_cli_ci_thresholds(tmp_path: Path) -> None:
+    base = ["ci", "--policies", "constant-speed", "--envs", "overtake-v0", "--episodes", "2", "--workers", "1",
+            "--no-progress"]
+    assert main(base + ["--max-collision", "0.5"]) == 1  # the floor crashes every time
+    assert main(base + ["--max-collision", "1.0", "--min-success", "0.0"]) == 0
+    thresholds = tmp_path / "t.json"
+    thresholds.write_text(json.dumps({"suite": {"episodes": 2, "envs": ["overtake-v0"]},
+                                      "policies": {"constant-speed": {"min_success": 0.5}}}))
+    assert main(["ci", "--thresholds", str(thresholds), "--workers", "1", "--no-progress"]) == 1
+    data = load_thresholds(Path(__file__).resolve().parents[1] / "benchmarks" / "ci_thresholds.json")
+    assert {"paper", "frenet", "idm-mobil"} <= set(data["policies"])
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"policies": {"frenet": {"min_success": 2}}}))
+    with pytest.raises(ValueError, match="rate in"):
+        load_thresholds(bad)
+
+
+def test_cli_list(capsys: pytest.CaptureFixture) -> None:
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "frenet" in out and "discrete_meta" in out and "baseline" in out
+
+
+def test_failing_policy_names_the_episode(monkeypatch: pytest.MonkeyPatch) -> None:
+    class Broken:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001
+            raise ZeroDivisionError("boom")
+
+    P.register_policy("broken-test", lambda env_id, config: Broken(), description="raises", overwrite=True)
+    try:
+        with pytest.raises(RuntimeError, match="'broken-test' on 'overtake-v0', seed 10000: ZeroDivisionError: boom"):
+            R.run_episodes([R.EpisodeTask("broken-test", "overtake-v0", 10_000)], progress=False)
+    finally:
+        P._REGISTRY.pop("broken-test")
+
+
+def test_cli_rejects_unknown_names() -> None:
+    with pytest.raises(SystemExit):
+        main(["leaderboard", "--policies", "nope", "--episodes", "1"])
+    with pytest.raises(SystemExit):
+        main(["leaderboard", "--envs", "highway-v0", "--episodes", "1"])
+    with pytest.raises(SystemExit):
+        main(["leaderboard", "--episodes", "0"])

@@ -1,0 +1,213 @@
+"""SB3 agents on the overtaking envs: training smoke tests, the observation scaling, seed hygiene,
+learning-curve reading, and the shipped checkpoints under results/models."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+import overtake_env  # noqa: F401  (registers the ids)
+from benchmarks import learning_curves, train
+from benchmarks.policies import RL_ALGORITHMS, load_rl_policy
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "results" / "models"
+CHECKPOINT_RE = re.compile(r"(?P<algo>ppo|sac|dqn)-(?P<env_id>.+)-seed(?P<seed>\d+)\.zip")
+CHECKPOINTS = sorted(p for p in MODELS_DIR.glob("*.zip") if CHECKPOINT_RE.fullmatch(p.name)) if MODELS_DIR.is_dir() else []
+NO_CHECKPOINT_REASON = (f"no SB3 checkpoint <algo>-<env_id>-seed<k>.zip under {MODELS_DIR} yet; "
+                        "train one with `python -m benchmarks.train --algo ppo --env overtake-v0 --seed 0`")
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+# --------------------------------------------------------------------------- observation scaling
+
+def test_bounds_scaled_extractor_maps_bounds_onto_unit_box():
+    env = gym.make("overtake-v0")
+    space = env.observation_space
+    ext = train.BoundsScaledExtractor(space)
+    low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+    rng = np.random.default_rng(0)
+    x = rng.uniform(low, high, size=(64, space.shape[0]))
+    batch = torch.as_tensor(np.vstack([low, high, (low + high) / 2, x]), dtype=torch.float32)
+    out = ext(batch).numpy().astype(np.float64)
+    np.testing.assert_allclose(out[0], -1.0, atol=1e-6)
+    np.testing.assert_allclose(out[1], 1.0, atol=1e-6)
+    np.testing.assert_allclose(out[2], 0.0, atol=1e-6)
+    # Independent formula: the affine map (x - low) / (high - low) * 2 - 1.
+    np.testing.assert_allclose(out[3:], (x - low) / (high - low) * 2 - 1, atol=1e-5)
+    assert not list(ext.parameters()), "the scaling must not be trainable"
+    assert {"center", "half_range"} <= set(ext.state_dict()), "bounds must be saved with the model"
+    env.close()
+
+
+def test_bounds_scaled_extractor_rejects_unbounded_or_non_box_spaces():
+    with pytest.raises(ValueError, match="finite bounds"):
+        train.BoundsScaledExtractor(spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32))
+    with pytest.raises(TypeError, match="1-D Box"):
+        train.BoundsScaledExtractor(spaces.Discrete(3))
+
+
+# --------------------------------------------------------------------------- seeds and configs
+
+def test_training_seeds_are_disjoint_from_evaluation_seeds():
+    from benchmarks.runner import EVAL_SEED_BASE, TRAINING_SEED_LIMIT
+
+    assert train.EVAL_SEED_BASE == EVAL_SEED_BASE and train.TRAINING_SEED_LIMIT == TRAINING_SEED_LIMIT
+    all_seeds = [s for k in range(TRAINING_SEED_LIMIT // train.SEED_STRIDE) for s in train.training_seeds(k, 4)]
+    assert max(all_seeds) < TRAINING_SEED_LIMIT
+    assert len(set(all_seeds)) == len(all_seeds), "two run seeds share a training env seed"
+    assert train.training_seeds(2, 3) == [200, 201, 202]
+    with pytest.raises(ValueError, match="seed"):
+        train.training_seeds(TRAINING_SEED_LIMIT // train.SEED_STRIDE, 1)
+    with pytest.raises(ValueError, match="n_envs"):
+        train.training_seeds(0, 0)
+    with pytest.raises(ValueError, match="evaluation seeds"):
+        train.evaluate(None, "overtake-v0", {}, episodes=1, seed_base=0)
+
+
+def test_env_config_matches_the_harness_registry():
+    for algo, (_, action) in RL_ALGORITHMS.items():
+        assert train.env_config_for(algo) == action
+    with pytest.raises(ValueError, match="unknown algo"):
+        train.env_config_for("a2c")
+    assert train.run_name("ppo", "overtake-v0", 3) == "ppo-overtake-v0-seed3"
+
+
+# --------------------------------------------------------------------------- training smoke tests
+
+def test_ppo_smoke_train_save_reload_predict(tmp_path):
+    """End to end: train() -> checkpoint + metadata + Monitor logs -> the harness loader predicts."""
+    meta = train.train("ppo", "overtake-v0", steps=1024, seed=0, n_envs=2, out=tmp_path, eval_episodes=2,
+                       vec="dummy", print_every=10**9)
+    zip_path = tmp_path / "ppo-overtake-v0-seed0.zip"
+    assert zip_path.is_file() and zip_path.stat().st_size < 5e6
+    saved = json.loads((tmp_path / "ppo-overtake-v0-seed0.json").read_text())
+    assert saved["env_config"] == {"action": {"type": "continuous", "normalized": True}}
+    assert saved["algo"] == "ppo" and saved["env_id"] == "overtake-v0" and saved["seed"] == 0
+    assert saved["steps"] >= 1024 and saved["wall_time_s"] > 0
+    assert set(saved["versions"]) >= {"stable-baselines3", "torch", "gymnasium", "highway-env", "overtake-env"}
+    ev = saved["eval"]
+    assert ev["episodes"] == 2 and ev["seeds"] == [10_000, 10_001]
+    rates = ev["success_rate"] + ev["collision_rate"] + ev["offroad_rate"] + ev["timeout_rate"]
+    assert rates == pytest.approx(1.0)
+    assert meta["eval"]["success_rate"] == ev["success_rate"] and meta["eval"]["mean_return"] == ev["mean_return"]
+    monitors = sorted((tmp_path / "logs" / "ppo-overtake-v0-seed0").glob("*.monitor.csv"))
+    assert len(monitors) == 2
+    run = learning_curves.load_run(monitors[0].parent)
+    assert run.steps[-1] <= saved["steps"] and len(run.reward) > 0
+
+    from stable_baselines3 import PPO
+
+    env = gym.make("overtake-v0", config=saved["env_config"])
+    obs, _ = env.reset(seed=10_000)
+    original, _ = PPO.load(str(zip_path), device="cpu").predict(obs, deterministic=True)
+    policy = load_rl_policy("ppo", "overtake-v0", saved["env_config"], directory=tmp_path)
+    action, _ = policy.predict(obs, deterministic=True)
+    assert env.action_space.contains(np.asarray(action, dtype=np.float32))
+    np.testing.assert_array_equal(action, original)
+    env.step(action)
+    env.close()
+
+
+@pytest.mark.parametrize("algo", ["sac", "dqn"])
+def test_off_policy_smoke_train_save_reload_predict(algo, tmp_path):
+    """A few hundred steps with a tiny warm-up: learn, save, reload, same deterministic action."""
+    import stable_baselines3
+
+    cfg = train.env_config_for(algo)
+    env = gym.make("overtake-v0", config=cfg)
+    hp = {**train.HYPERPARAMETERS[algo], "learning_starts": 100, "batch_size": 32}
+    if algo == "dqn":
+        hp["target_update_interval"] = 100
+    model = train.build_model(algo, env, seed=0, hyperparameters=hp)
+    model.learn(200)
+    model.save(str(tmp_path / "m.zip"))
+    loaded = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(tmp_path / "m.zip"), device="cpu")
+    for i in range(3):
+        obs, _ = env.reset(seed=10_000 + i)
+        a, _ = loaded.predict(obs, deterministic=True)
+        b, _ = model.predict(obs, deterministic=True)
+        np.testing.assert_array_equal(a, b)
+        assert env.action_space.contains(a if algo == "sac" else int(a))
+    env.close()
+
+
+# --------------------------------------------------------------------------- learning curves
+
+def _write_monitor(path: Path, rows: list[tuple[float, int, float, bool]]) -> None:
+    lines = ['#{"t_start": 0.0, "env_id": "overtake_env:overtake-v0"}', "r,l,t,is_success,crashed,offroad"]
+    lines += [f"{r},{l},{t},{s},False,False" for r, l, t, s in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_learning_curves_merge_workers_in_time_order_and_plot(tmp_path):
+    run = tmp_path / "ppo-overtake-v0-seed0"
+    run.mkdir()
+    _write_monitor(run / "0.monitor.csv", [(1.0, 10, 1.0, True), (2.0, 20, 3.0, False)])
+    _write_monitor(run / "1.monitor.csv", [(3.0, 30, 2.0, True)])
+    curve = learning_curves.load_run(run)
+    np.testing.assert_array_equal(curve.steps, [10, 40, 60])  # episodes ordered by end time t
+    np.testing.assert_array_equal(curve.reward, [1.0, 3.0, 2.0])
+    np.testing.assert_array_equal(curve.success, [1.0, 1.0, 0.0])
+    started = tmp_path / "sac-overtake-v0-seed1"  # a run in progress: no finished episode yet
+    started.mkdir()
+    _write_monitor(started / "0.monitor.csv", [])
+    runs = learning_curves.load_runs(tmp_path)
+    assert [(r.algo, r.seed) for r in runs] == [("ppo", 0)]
+    out = learning_curves.plot_learning_curves(runs, tmp_path / "lc.png", window=2)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="seed<k>"):
+        learning_curves.load_run(tmp_path)
+
+
+def test_rolling_mean_matches_brute_force():
+    v = np.random.default_rng(1).normal(size=57)
+    for w in (1, 5, 100):
+        expected = [v[max(0, i + 1 - w): i + 1].mean() for i in range(len(v))]
+        np.testing.assert_allclose(learning_curves.rolling_mean(v, w), expected, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="window"):
+        learning_curves.rolling_mean(v, 0)
+
+
+# --------------------------------------------------------------------------- shipped checkpoints
+
+@pytest.mark.skipif(not CHECKPOINTS, reason=NO_CHECKPOINT_REASON)
+@pytest.mark.parametrize("path", CHECKPOINTS, ids=[p.stem for p in CHECKPOINTS])
+def test_checkpoint_loads_and_predicts_valid_actions(path):
+    """Every checkpoint loads with its metadata's env config and predicts valid actions on its env."""
+    m = CHECKPOINT_RE.fullmatch(path.name)
+    algo, env_id = m["algo"], m["env_id"]
+    meta_path = path.with_suffix(".json")
+    assert meta_path.is_file(), f"{path.name} has no metadata json next to it"
+    meta = json.loads(meta_path.read_text())
+    assert meta["algo"] == algo and meta["env_id"] == env_id and meta["seed"] == int(m["seed"])
+    assert meta["env_config"] == RL_ALGORITHMS[algo][1], "the harness runs this algo with another action config"
+    assert path.stat().st_size < 5e6, "checkpoints must stay small"
+    policy = load_rl_policy(algo, env_id, meta["env_config"], directory=path.parent)
+    if policy.path != path:  # the loader takes the lowest seed; load this one directly
+        import stable_baselines3
+
+        policy.model = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(path), device="cpu")
+    env = gym.make(env_id, config=meta["env_config"])
+    assert policy.model.observation_space == env.observation_space
+    assert policy.model.action_space == env.action_space
+    for i in range(3):
+        obs, _ = env.reset(seed=10_000 + i)
+        for _ in range(5):
+            action, _ = policy.predict(obs, deterministic=True)
+            a = np.asarray(action)
+            assert env.action_space.contains(a.astype(np.float32) if algo != "dqn" else int(a))
+            obs, _, terminated, truncated, _ = env.step(a if algo != "dqn" else int(a))
+            if terminated or truncated:
+                break
+    env.close()
