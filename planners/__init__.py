@@ -3,11 +3,20 @@
 One module per paper component: :mod:`planners.bezier` (eq. 1), :mod:`planners.primitives`
 (III-A), :mod:`planners.velocity_obstacle` (III-D, eqs. 2-5), :mod:`planners.time_scaling`
 (III-E, eqs. 6-15), :mod:`planners.behaviour` (II, Fig. 3), :mod:`planners.tracker`, composed by
-:mod:`planners.policy`.
+:mod:`planners.policy`; :mod:`planners.selector` adds the learned SVM primitive selector
+(III-B/C): ``SvmPaperPlanner`` / ``make_paper_planner(env)`` is the paper's planner with it.
 """
 
 from __future__ import annotations
 
 from planners.policy import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
+from planners.selector import SvmPaperPlanner, SvmPrimitiveSelector, make_paper_planner
 
-__all__ = ["HeuristicPerturbationPlanner", "PaperPlanner", "PlannerConfig"]
+__all__ = [
+    "HeuristicPerturbationPlanner",
+    "PaperPlanner",
+    "PlannerConfig",
+    "SvmPaperPlanner",
+    "SvmPrimitiveSelector",
+    "make_paper_planner",
+]
