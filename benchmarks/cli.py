@@ -112,7 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="overtake-bench", description="The overtake-env benchmark harness.",
                                      epilog=__doc__.split("\n\n", 1)[1],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{list,leaderboard,ci}")
+    sub = parser.add_subparsers(dest="command", required=True,
+                                metavar="{list,leaderboard,ci," + ",".join(DELEGATED) + "}")
+    for name, (_, _, help_text) in DELEGATED.items():  # listed in --help; parsed by their own module
+        sub.add_parser(name, help=help_text, add_help=False)
     sub.add_parser("list", help="list registered policies and whether they can run here")
     lb = sub.add_parser("leaderboard", help="run the leaderboard suite and write csv, md and png")
     _add_suite_arguments(lb, DEFAULT_EPISODES, 0)
@@ -252,9 +255,28 @@ def _cmd_ci(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argu
     return 1 if failed else 0
 
 
+DELEGATED = {
+    "reproduce": ("benchmarks.figures", "main", "paper Figures 1, 7-10 and episode videos -> results/figures/"),
+    "table1": ("benchmarks.table1", "main", "Table I: SVM-reduced search vs heuristic perturbation -> results/table1.*"),
+    "train": ("benchmarks.train", "main", "train an SB3 agent -> results/models/<algo>-<env>-seed<k>.zip"),
+    "learning-curves": ("benchmarks.learning_curves", "main", "plot the SB3 learning curves"),
+    "svm-dataset": ("benchmarks.svm_dataset", "main_generate", "generate the selector's labelled data set"),
+    "svm-train": ("benchmarks.svm_dataset", "main_train", "train the SVM-RBF primitive selector"),
+    "planner-speed": ("benchmarks.planner_speed", "main", "planner component timings"),
+    "env-speed": ("benchmarks.env_speed", "main", "env steps/s against highway-fast-v0"),
+}
+"""Subcommands that hand their arguments to another module's ``main`` (``overtake-bench NAME --help``)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``overtake-bench`` / ``python -m benchmarks.cli``; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED:
+        import importlib
+
+        module, function, _ = DELEGATED[argv[0]]
+        status = getattr(importlib.import_module(module), function)(argv[1:])
+        return int(status or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
     rest = argv[1:]
