@@ -268,7 +268,7 @@ def test_planner_import_failure_is_reported(monkeypatch: pytest.MonkeyPatch) -> 
     monkeypatch.setitem(sys.modules, "planners.policy", None)
     reason = P.policy_availability("paper", "overtake-v0")
     assert reason is not None and "cannot import SvmPaperPlanner" in reason
-    with pytest.raises(P.PolicyUnavailable, match="from planners import PaperPlanner"):
+    with pytest.raises(P.PolicyUnavailable, match="from planners import SvmPaperPlanner"):
         P.make_policy("paper", "overtake-v0")
 
 
