@@ -17,7 +17,10 @@ import numpy as np
 
 from planners.time_scaling import TimeScaler, TimeScalingConfig, TimeScalingLimits
 
-__all__ = ["bench_time_scaling", "main"]
+__all__ = ["bench_time_scaling", "bench_velocity_obstacle", "bench_replan", "main"]
+
+FAMILY_SIZES = {21: (4, 5), 41: (5, 8), 61: (6, 10), 81: (8, 10)}
+"""Table I's N (lane keeping included) -> the (P, Q) perturbation grid."""
 
 
 def _stats(component: str, case: str, fn: Callable[[], object], repeats: int) -> dict:
@@ -66,6 +69,58 @@ def bench_time_scaling(repeats: int = 200) -> list[dict]:
     return rows
 
 
+def _scene(env_id: str = "overtake-v0", seed: int = 3):
+    """A representative observation: the env's scenario for ``seed`` after one zero-action step."""
+    import gymnasium as gym
+
+    import overtake_env  # noqa: F401
+
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=seed)
+    obs, *_ = env.step(np.zeros(2, dtype=np.float32))
+    return env, obs
+
+
+def bench_velocity_obstacle(repeats: int = 200) -> list[dict]:
+    """The VO stage (eqs. 2-5) over the whole family: nominal timing, predictions, intervals, s_res."""
+    from planners import PlannerConfig, PaperPlanner
+    from planners.policy import candidate_scales
+    from planners.primitives import PrimitiveConfig, candidate_family
+
+    env, obs = _scene()
+    rows = []
+    for n, (P, Q) in FAMILY_SIZES.items():
+        cfg = PlannerConfig(primitives=PrimitiveConfig(P=P, Q=Q))
+        planner = PaperPlanner(env, config=cfg)
+        d = planner.layout.decode(obs)
+        ego = planner._ego_state(d)
+        pos, vel = planner._traffic(d)
+        family = candidate_family(ego, 4.0, 0.0, 40.0, cfg.primitives)
+        rows.append(_stats("velocity_obstacle", f"N = {n} ({P}x{Q}+1), {len(pos)} vehicles, K = {cfg.vo_samples}",
+                           lambda: candidate_scales(family, pos, vel, planner.semi_axes, cfg.desired_speed, cfg), repeats))
+    return rows
+
+
+def bench_replan(repeats: int = 200) -> list[dict]:
+    """One whole planning cycle at a replan step: behaviour layer, candidates, VO, time scaling, tracking."""
+    from planners import HeuristicPerturbationPlanner, PlannerConfig, make_paper_planner
+    from planners.primitives import PrimitiveConfig
+
+    env, obs = _scene()
+    rows = []
+
+    def cycle(planner):
+        planner.reset()
+        planner.predict(obs)
+
+    for n, (P, Q) in FAMILY_SIZES.items():
+        planner = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=PrimitiveConfig(P=P, Q=Q)))
+        rows.append(_stats("full_replan", f"heuristic N = {n}", lambda: cycle(planner), repeats))
+    paper = make_paper_planner(env)
+    rows.append(_stats("full_replan", "paper (SVM selector, N = 81)", lambda: cycle(paper), repeats))
+    return rows
+
+
 def _print_table(rows: list[dict]) -> None:
     header = ("component", "case", "median [ms]", "p99 [ms]", "cpu median [ms]", "cpu p99 [ms]", "n")
     body = [(r["component"], r["case"], f"{r['median_ms']:.2f}", f"{r['p99_ms']:.2f}", f"{r['cpu_median_ms']:.2f}",
@@ -82,11 +137,13 @@ def main(argv: list[str] | None = None) -> None:
     """Command line: time every component and print a table (median and p99 of one call)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=200, help="timed calls per case (default 200)")
-    parser.add_argument("--only", choices=["time_scaling"], default=None, help="run a single component")
+    parser.add_argument("--only", choices=["time_scaling", "velocity_obstacle", "full_replan"], default=None,
+                        help="run a single component")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
-    benches = {"time_scaling": bench_time_scaling}
+    benches = {"time_scaling": bench_time_scaling, "velocity_obstacle": bench_velocity_obstacle,
+               "full_replan": bench_replan}
     rows: list[dict] = []
     for name, bench in benches.items():
         if args.only in (None, name):
