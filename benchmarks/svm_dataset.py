@@ -59,6 +59,21 @@ def _version() -> str:
     return str(overtake_env.__version__)
 
 
+def planner_revision() -> str:
+    """git commit of the working tree (``+dirty`` if planners/ or overtake_env/ differ from it): the
+    labels depend on the planner's code, so the data set and model record which one made them."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=REPO_ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "planners", "overtake_env"], cwd=REPO_ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
 # --------------------------------------------------------------------------------------------
 # Generation
 # --------------------------------------------------------------------------------------------
@@ -252,12 +267,14 @@ def main_generate(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=DEFAULT_DATA)
     args = ap.parse_args(argv)
     start = time.perf_counter()
+    revision = planner_revision()
     df, episodes = generate_dataset(args.scenarios, args.seed, args.stride, args.max_states,
                                     args.test_fraction, args.m, args.workers)
     write_dataset(df, args.out)
     meta = {"command": "python -m benchmarks.svm_dataset " + " ".join(sys.argv[1:] if argv is None else argv),
             "scenarios": args.scenarios, "seed": args.seed, "stride": args.stride, "max_states": args.max_states,
             "test_fraction": args.test_fraction, "rows": len(df), "data_hash": data_hash(df), "version": _version(),
+            "planner_revision": revision,
             "seconds": round(time.perf_counter() - start, 1),
             "heuristic_success_rate": float(np.mean([e["success"] for e in episodes])),
             "label_counts": {str(k): int(v) for k, v in df["label"].value_counts().sort_index().items()}}
@@ -415,9 +432,12 @@ def train_selector(data: Path = DEFAULT_DATA, model_out: Path | None = None, rep
     if chosen is None:
         chosen = max(results, key=lambda r: r["cv_accuracy"])
     extras = _shipped_extras(chosen, train, test, n)
+    data_meta = Path(data).with_suffix(".json")
+    revision = json.loads(data_meta.read_text()).get("planner_revision", "unknown") if data_meta.is_file() else "unknown"
     out = {"data": str(data), "data_hash": data_hash(df), "train_rows": int(len(train)), "test_rows": int(len(test)),
            "train_scenarios": int(train["seed"].nunique()), "test_scenarios": int(test["seed"].nunique()),
            "sklearn_version": sklearn.__version__, "version": _version(), "command": command,
+           "planner_revision": revision,
            "results": [{k: v for k, v in r.items() if k != "selector"} for r in results],
            "shipped": {"feature_set": chosen["feature_set"], "m": chosen["m"]}, **extras}
     if model_out is not None:
@@ -426,6 +446,7 @@ def train_selector(data: Path = DEFAULT_DATA, model_out: Path | None = None, rep
                 "test_rows": out["test_rows"], "train_scenarios": out["train_scenarios"],
                 "test_scenarios": out["test_scenarios"], "best_params": chosen["best_params"],
                 "cv_accuracy": chosen["cv_accuracy"], "test_scores": chosen["test"], "version": _version(),
+                "planner_revision": revision,
                 "command": command}
         chosen["selector"].save(model_out, meta)
     if report is not None:
@@ -482,7 +503,8 @@ def _write_report(path: Path, out: dict) -> None:
         f"Command: `{out['command']}`  ",
         f"Data: `{out['data']}` (hash {out['data_hash']}), {out['train_rows']} train rows from "
         f"{out['train_scenarios']} scenarios, {out['test_rows']} test rows from {out['test_scenarios']} held-out "
-        f"scenarios (split by seed). overtake-env {out['version']}, scikit-learn {out['sklearn_version']}.",
+        f"scenarios (split by seed). overtake-env {out['version']}, scikit-learn {out['sklearn_version']}; "
+        f"labels made by the planner at revision {out['planner_revision']}.",
         "",
         "Metrics on the held-out test rows. top-1 / top-3: predicted label (c overtaking classes + `none`) "
         "equals / ranks within the first 3 the exhaustive label. eq(class): the predicted class alone "

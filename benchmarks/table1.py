@@ -18,7 +18,10 @@ Times (wall clock, ``time.perf_counter``), over the control steps where the plan
   (behaviour layer, candidates, selector, VO, time scaling of the chosen candidate, tracking);
 * candidate search: the candidate family + selector + velocity obstacle stage alone
   (``_evaluate_situation``, widenings included), the part the selector can shrink. The time
-  scaling runs for the chosen candidate only, in both planners, so it is not reduced.
+  scaling runs for the chosen candidate only, in both planners, so it is not reduced;
+* search floor: heuristic-81's replan situations searched again with lane keeping only (no
+  overtaking candidate), timed outside ``predict``: the cost every subset search still pays
+  (assessment, family construction, VO set-up), i.e. the bound on what any selector can save.
 
 Computation saved % = ``1 - t_svm / t_heuristic(N)`` per row (paper: 51.41, 55.67, 66.65,
 71.81 with 0.0582 s for the SVM planner). Outcome agreement: closed-loop success / collision of
@@ -59,7 +62,22 @@ def _timed(cls: type) -> type:
             start = time.perf_counter()
             ev = super()._evaluate_situation(*args, **kwargs)
             self.last_info["search_time"] = time.perf_counter() - start
+            self._search_args = (args, kwargs)
             return ev
+
+        def floor_search_time(self) -> float:
+            """Time of the last replan's search with lane keeping only (no overtaking candidate):
+            what any subset selection still pays (candidates, assessment, VO set-up)."""
+            from planners.policy import PaperPlanner
+
+            args, kwargs = self._search_args
+            selector, self.selector = self.selector, (lambda features, family: np.zeros(0, dtype=int))
+            try:
+                start = time.perf_counter()
+                PaperPlanner._evaluate_situation(self, *args, **kwargs)
+                return time.perf_counter() - start
+            finally:
+                self.selector = selector
 
     Timed.__name__ = f"Timed{cls.__name__}"
     return Timed
@@ -81,21 +99,24 @@ def make_planners(env: Any, model_path: str | None = None) -> list[tuple[str, in
     return rows
 
 
-def run_episode(env: Any, planner: Any, seed: int) -> dict[str, Any]:
-    """One closed-loop episode: outcome and the per-replan times of ``planner``."""
+def run_episode(env: Any, planner: Any, seed: int, floor: bool = False) -> dict[str, Any]:
+    """One closed-loop episode: outcome and the per-replan times of ``planner`` (and, with
+    ``floor``, of a lane-keeping-only search of the same situations, timed outside ``predict``)."""
     obs, info = env.reset(seed=seed)
     planner.reset()
-    cycle, search = [], []
+    cycle, search, floors = [], [], []
     while True:
         action, _ = planner.predict(obs)
         if planner.last_info.get("replanned"):
             cycle.append(planner.last_info["planning_time"])
             search.append(planner.last_info["search_time"])
+            if floor:
+                floors.append(planner.floor_search_time())
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             break
     return {"success": bool(info["is_success"]), "collision": bool(info["crashed"]), "time_s": float(info["time"]),
-            "cycle": cycle, "search": search, "replans": int(planner.replans),
+            "cycle": cycle, "search": search, "floor": floors, "replans": int(planner.replans),
             "widenings": int(getattr(planner, "widenings", 0)), "fallbacks": int(planner.fallbacks)}
 
 
@@ -116,7 +137,8 @@ def _episode_job(args: tuple[int, int, str, str | None]) -> list[dict[str, Any]]
     order = [planners[(k + i) % len(planners)] for k in range(len(planners))]
     out = []
     for name, n, planner in order:
-        out.append({"episode": i, "seed": seed, "env_id": env_id, "planner": name, "N": n, **run_episode(env, planner, seed)})
+        out.append({"episode": i, "seed": seed, "env_id": env_id, "planner": name, "N": n,
+                    **run_episode(env, planner, seed, floor=name == "heuristic-81")})
     return out
 
 
@@ -178,6 +200,8 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
                "same_outcome_as_h81": float(same),
                "widenings_per_replan": float(sum(r["widenings"] for r in rs) / max(len(cycle), 1)),
                "fallbacks_per_replan": float(sum(r["fallbacks"] for r in rs) / max(len(cycle), 1))}
+        if rs[0]["floor"]:
+            row["floor_search_mean_ms"] = 1e3 * float(np.mean(np.concatenate([r["floor"] for r in rs])))
         if name != "svm":
             row["saved_cycle_pct"] = 100.0 * (1.0 - svm_cycle / float(np.mean(cycle)))
             row["saved_search_pct"] = 100.0 * (1.0 - svm_search / float(np.mean(search)))
@@ -200,7 +224,7 @@ def write_outputs(rows: list[dict[str, Any]], results: list[dict[str, Any]], agr
     out.mkdir(parents=True, exist_ok=True)
     keys = ["planner", "N", "episodes", "replans", "cycle_mean_ms", "cycle_p99_ms", "search_mean_ms", "search_p99_ms",
             "saved_cycle_pct", "saved_search_pct", "paper_saved_pct", "paper_heuristic_s", "success_rate",
-            "collision_rate", "same_outcome_as_h81", "widenings_per_replan", "fallbacks_per_replan"]
+            "collision_rate", "same_outcome_as_h81", "widenings_per_replan", "fallbacks_per_replan", "floor_search_mean_ms"]
     with open(out / "table1.csv", "w", newline="") as fh:
         fh.write(f"# {command} | overtake-env {_version()}\n")
         w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
@@ -245,6 +269,13 @@ def write_outputs(rows: list[dict[str, Any]], results: list[dict[str, Any]], agr
             f"{r['search_mean_ms']:.3f} | {r['search_p99_ms']:.3f} | {fmt(r.get('saved_cycle_pct'), '.1f')} | "
             f"{fmt(r.get('saved_search_pct'), '.1f')} | {fmt(r.get('paper_saved_pct'), '.2f')} | "
             f"{r['success_rate']:.3f} | {r['collision_rate']:.3f} | {r['same_outcome_as_h81']:.3f} |")
+    h81 = next(r for r in rows if r["planner"] == "heuristic-81")
+    if "floor_search_mean_ms" in h81:
+        floor = h81["floor_search_mean_ms"]
+        lines += ["", f"Floor of the search stage: the same situations as heuristic-81's replans searched with lane keeping "
+                  f"only (no overtaking candidate, timed outside `predict`) take {floor:.3f} ms, so no subset selection "
+                  f"can save more than {100 * (1 - floor / h81['search_mean_ms']):.1f} % of the search stage or "
+                  f"{100 * (h81['search_mean_ms'] - floor) / h81['cycle_mean_ms']:.1f} % of the cycle at N = 81."]
     lines += ["", f"SVM planner: {svm['widenings_per_replan']:.3f} widenings per replan; fallbacks per replan "
               f"{svm['fallbacks_per_replan']:.3f} (heuristic-81: "
               f"{next(r for r in rows if r['planner'] == 'heuristic-81')['fallbacks_per_replan']:.3f})."]
