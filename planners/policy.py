@@ -53,7 +53,6 @@ from planners.behaviour import (
     recommend,
 )
 from planners.primitives import (
-    LANE_KEEP,
     OVERTAKE,
     CandidateSet,
     PrimitiveConfig,
