@@ -402,7 +402,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--hp", action="append", default=[], metavar="KEY=VALUE",
                         help="override a hyperparameter (Python literal), e.g. --hp learning_rate=1e-4; repeatable")
     args = parser.parse_args(argv)
-    overrides = parse_overrides(args.algo, args.hp)
+    try:  # bad input -> a usage error before any env or model is built
+        overrides = parse_overrides(args.algo, args.hp)
+        training_seeds(args.seed, DEFAULT_N_ENVS[args.algo] if args.n_envs is None else args.n_envs)
+    except ValueError as exc:
+        parser.error(str(exc))
     command = "python -m benchmarks.train " + " ".join(sys.argv[1:] if argv is None else argv)
     meta = train(args.algo, args.env, args.steps, args.seed, args.n_envs, args.out, args.eval_episodes,
                  args.vec, args.print_every, command, overrides)
