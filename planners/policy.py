@@ -256,14 +256,19 @@ class PaperPlanner:
                           steering_bounds=tuple(env_config["steering_range"]))
         self.tracker_config = tracker
         self.selector = selector
-        self.scaler = TimeScaler(self.config.time_scaling, self.config.limits)
         self._u_out = np.linspace(0.0, 1.0, self.config.trajectory_samples)
         self.broker = DecisionBroker()
         self.reset()
 
     # ------------------------------------------------------------------ episode state
     def reset(self) -> None:
-        """Forget the episode: automaton back to SYSTEM-RUN/FOLLOW-LANE, counters to zero."""
+        """Forget the episode: automaton back to SYSTEM-RUN/FOLLOW-LANE, counters to zero.
+
+        The time scaler is rebuilt too: OSQP keeps factorisation state between solves that
+        moves results at ~1e-9, enough to flip a decision late in an episode, so an episode's
+        actions must not depend on the episodes the planner drove before (tested).
+        """
+        self.scaler = TimeScaler(self.config.time_scaling, self.config.limits)
         self.broker.reset()
         self.plan: Plan | None = None
         self.plan_time = 0.0

@@ -143,3 +143,28 @@ def test_reports_automaton_state():
     planner.predict(obs)
     assert planner.last_info["state"] in {s.value for s in BrokerState}
     assert planner.last_info["planning_time"] > 0.0
+
+
+def _capped_actions(env, planner, seed, steps=200):
+    obs, _ = env.reset(seed=seed)
+    planner.reset()
+    actions = []
+    for _ in range(steps):
+        action, _ = planner.predict(obs)
+        actions.append(action)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    return np.array(actions)
+
+
+def test_reused_planner_drives_like_a_fresh_one():
+    """An episode's actions must not depend on the episodes the planner drove before (reset() drops
+    every solver state); with one OSQP instance kept across resets seed 502 differed at step 173."""
+    env = gym.make("overtake-dense-v0")
+    shared = HeuristicPerturbationPlanner(env)
+    for seed in (500, 501):
+        _capped_actions(env, shared, seed)
+    reused = _capped_actions(env, shared, 502)
+    fresh = _capped_actions(env, HeuristicPerturbationPlanner(env), 502)
+    assert reused.shape == fresh.shape and np.array_equal(reused, fresh)
