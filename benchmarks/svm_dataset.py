@@ -17,9 +17,18 @@ candidates through the VO) drives the episode; every ``stride``-th replan (repla
 state) is one row: the observation the planner saw and its candidate evaluation in the planner's
 own situation (home lane and running-overtake flag of the automaton, i.e. exactly what the
 selector is asked at that replan, mid-manoeuvre states included). Up to ``max_states`` rows per
-scenario. Labels: class of ``best_overtake`` (feasible, s_res closest to 1, ties to the lowest
-index), or the extra ``none`` label c when no overtaking candidate is feasible; the planner uses a
-predicted ``none`` as "do not widen" (see :mod:`planners.selector`), so the label is kept.
+scenario. Labels: class of ``best_overtake`` (admissible by the VO rule, s_res closest to 1, ties
+to the lowest index, and its time scaling (eqs. 8-15) feasible with a collision-free plan), or the
+extra ``none`` label c when no overtaking candidate is feasible; the planner uses a predicted
+``none`` as "do not widen" (see :mod:`planners.selector`), so the label is kept.
+
+Per-candidate columns: ``s<j>`` (s_res), ``ts<j>`` (time scaling: 1 feasible, 0 infeasible, -1
+not run) and ``ok<j>`` (VO-admissible and not known time-infeasible). The rollout planner uses the
+default search, which time-scales admissible candidates in rank order up to the first feasible
+one (the same optimum as time-scaling all of them, tested in tests/test_policy.py); candidates
+ranked after the optimum are therefore not time-scaled and count as feasible when labels for
+another class width are recomputed (the report gives the measured infeasible fraction of the
+time-scaled ones).
 
 Split. Whole scenarios (by seed) go to the held-out test split: a seeded permutation of the M
 scenario indices, ``test_fraction`` of them; no seed is in both splits, and the grid search's
@@ -127,7 +136,8 @@ def _row(planner: Any, obs: np.ndarray, scenario: int, seed: int, env_id: str, s
     s_over = ev.s_res[1:]
     if not np.all(ev.family.kind[1:] == OVERTAKE):
         raise RuntimeError("candidate family layout changed: expected lane keeping at 0, then P*Q overtaking")
-    ok = overtake_feasible(s_over, ev.nominal_speed, v_front, planner.config)
+    time_status = ev.time_feasible[1:]  # 1 / 0 time scaling feasible or not, -1 not time-scaled
+    ok = overtake_feasible(s_over, ev.nominal_speed, v_front, planner.config) & (time_status != 0)
     dist = np.where(ok & ~np.isnan(s_over), np.abs(s_over - 1.0), np.inf)
     best = int(np.argmin(dist)) if np.isfinite(dist).any() else -1
     if best != (-1 if ev.best_overtake is None else ev.best_overtake - 1):
@@ -144,6 +154,7 @@ def _row(planner: Any, obs: np.ndarray, scenario: int, seed: int, env_id: str, s
     row.update({f"ctx{k}": float(v) for k, v in enumerate(family_context(ev.family))})
     row.update({f"s{j}": float(v) for j, v in enumerate(s_over)})
     row.update({f"ok{j}": bool(v) for j, v in enumerate(ok)})
+    row.update({f"ts{j}": int(v) for j, v in enumerate(time_status)})
     return row
 
 
@@ -435,6 +446,7 @@ def train_selector(data: Path = DEFAULT_DATA, model_out: Path | None = None, rep
     data_meta = Path(data).with_suffix(".json")
     revision = json.loads(data_meta.read_text()).get("planner_revision", "unknown") if data_meta.is_file() else "unknown"
     out = {"data": str(data), "data_hash": data_hash(df), "train_rows": int(len(train)), "test_rows": int(len(test)),
+           "time_scaling": time_scaling_counts(df),
            "train_scenarios": int(train["seed"].nunique()), "test_scenarios": int(test["seed"].nunique()),
            "sklearn_version": sklearn.__version__, "version": _version(), "command": command,
            "planner_revision": revision,
@@ -452,6 +464,15 @@ def train_selector(data: Path = DEFAULT_DATA, model_out: Path | None = None, rep
     if report is not None:
         _write_report(Path(report), out)
     return out
+
+
+def time_scaling_counts(df: Any) -> dict[str, int]:
+    """How many candidates the data set's rows time-scaled (eqs. 8-15) and how many of those were infeasible."""
+    cols = [c for c in df.columns if c.startswith("ts") and c[2:].isdigit()]
+    if not cols:
+        return {"time_scaled": 0, "infeasible": 0}
+    ts = df[cols].to_numpy()
+    return {"time_scaled": int((ts >= 0).sum()), "infeasible": int((ts == 0).sum())}
 
 
 def _shipped_extras(chosen: dict, train: Any, test: Any, n: int) -> dict:
@@ -504,7 +525,9 @@ def _write_report(path: Path, out: dict) -> None:
         f"Data: `{out['data']}` (hash {out['data_hash']}), {out['train_rows']} train rows from "
         f"{out['train_scenarios']} scenarios, {out['test_rows']} test rows from {out['test_scenarios']} held-out "
         f"scenarios (split by seed). overtake-env {out['version']}, scikit-learn {out['sklearn_version']}; "
-        f"labels made by the planner at revision {out['planner_revision']}.",
+        f"labels made by the planner at revision {out['planner_revision']}. Time scaling in the labels: "
+        f"{out['time_scaling']['time_scaled']} admissible candidates time-scaled, "
+        f"{out['time_scaling']['infeasible']} of them infeasible (those are excluded from the optimum).",
         "",
         "Metrics on the held-out test rows. top-1 / top-3: predicted label (c overtaking classes + `none`) "
         "equals / ranks within the first 3 the exhaustive label. eq(class): the predicted class alone "

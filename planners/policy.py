@@ -5,8 +5,17 @@ One control step (``predict``)::
 
     obs --decode--> SituationAssessment --> BehaviourSpecialist --> DecisionBroker (Fig. 3)
         every ``replan_period``: candidates (III-A) [-> selector subset (III-B/C)] -> velocity
-        obstacle s_res (III-D) -> time scaling of the chosen one (III-E) -> TimedTrajectory
+        obstacle s_res (III-D) -> time scaling (III-E) of the admissible ones -> TimedTrajectory
         every step: tracker -> [acceleration, steering]
+
+Search (III-C, III-D). An overtaking candidate is *admissible* when its VO scale passes the
+overtaking rule (``s_res >= overtake_min_scale`` and fast enough to pass); admissible candidates
+are ranked by ``|s_res - 1|`` (the paper's "closest to 1", i.e. least change of the current
+state) and the optimum is the best-ranked one whose time scaling (eqs. 8-15) is feasible and
+whose time-parameterised plan is collision-free. ``time_scale_all=True`` time-scales every
+admissible candidate first, as the paper's heuristic perturbation does (its cost grows with N,
+Table I); the default stops at the first feasible one in rank order, which is the same choice
+with fewer SCP solves (tested).
 
 Frames. Each replan works in a local road frame whose x origin is the ego position at that
 replan (the observation gives only relative traffic positions); between replans the ego's x in
@@ -66,6 +75,7 @@ from planners.velocity_obstacle import (
     VelocityObstacleConfig,
     forbidden_intervals,
     predict_constant_velocity,
+    preference_order,
     resultant_scale,
     select_candidate,
 )
@@ -98,6 +108,7 @@ class PlannerConfig:
     creep_speed: float = 1.0  # [m/s] below this speed a start-up uses a constant-acceleration profile
     creep_acceleration: float = 1.5  # [m/s^2] acceleration of that start-up profile
     plan_check_horizon: float = 3.0  # [s] the time-scaled plan is checked against the traffic this far ahead
+    time_scale_all: bool = False  # time-scale every admissible candidate before choosing (the paper's search, Table I)
     primitives: PrimitiveConfig = field(default_factory=PrimitiveConfig)
     vo: VelocityObstacleConfig = field(default_factory=lambda: VelocityObstacleConfig(s_min=0.0, s_max=1.5, horizon=2.5))
     time_scaling: TimeScalingConfig = field(default_factory=TimeScalingConfig)
@@ -113,6 +124,8 @@ class PlannerConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
                 raise ValueError(f"PlannerConfig.{name} must be a number in [{lo}, {hi}], got {value!r}")
+        if not isinstance(self.time_scale_all, bool):
+            raise TypeError(f"PlannerConfig.time_scale_all must be a bool, got {self.time_scale_all!r}")
         for name, lo, hi in (("vo_samples", 2, 1000), ("trajectory_samples", 10, 10000)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
@@ -144,6 +157,8 @@ class CandidateEvaluation:
     front: int | None  # index (among present traffic) of the vehicle to overtake
     assessment: Any  # planners.behaviour.Assessment
     pass_lane: int = 0  # lane index the overtaking candidates pass in
+    time_feasible: np.ndarray | None = None  # (len(family),) int8: 1/0 time scaling feasible or not, -1 not time-scaled
+    profiles: dict[int, tuple[TimedTrajectory, bool]] = field(default_factory=dict)  # feasible ones: (plan, creep)
 
     @property
     def feasible(self) -> bool:
@@ -281,6 +296,7 @@ class PaperPlanner:
         self.replans = 0
         self.widenings = 0
         self.creeps = 0
+        self.time_scalings = 0  # SCP solves (eqs. 8-15) of the episode
         self.last_info: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ SB3 interface
@@ -323,6 +339,7 @@ class PaperPlanner:
             "replans": self.replans,
             "widenings": self.widenings,
             "creeps": self.creeps,
+            "time_scalings": self.time_scalings,
             "plan_kind": None if self.plan is None else self.plan.kind,
         })
         return np.asarray(action, dtype=np.float64)
@@ -372,16 +389,22 @@ class PaperPlanner:
                 choice = self._any(overtaking, s_res)
         else:  # (the return leg of a finished pass is lane keeping towards the home lane too)
             choice = 0  # lane keeping: FOLLOW-LANE (s ~ 1) or SLOW-DOWN (s < 1)
-        self.plan = self._time_scale(family, choice, s_res, searched, d, v_nom, state, pos, vel)
+        self.plan = self._time_scale(family, choice, s_res, searched, d, v_nom, state, pos, vel, ev.profiles)
 
     def evaluate_candidates(self, observation: np.ndarray) -> CandidateEvaluation:
         """Modular control without side effects (III-A to III-D): the candidate family for this
         observation, the searched subset, s_res of each and the optimal overtaking candidate.
-        The home lane is the ego's current lane; no automaton state is read or changed."""
+        The home lane is the ego's current lane; no automaton state is read or changed (the time
+        scaling runs on a scratch solver and the episode counters are restored)."""
         obs = np.asarray(observation, dtype=np.float64)
         d = self.layout.decode(obs)
         lane = assess(d, LANE_WIDTH, self.lanes_count, self.config.assessment).ego_lane
-        return self._evaluate_situation(d, obs, lane, running_overtake=False)
+        scaler, count = self.scaler, self.time_scalings
+        self.scaler = TimeScaler(self.config.time_scaling, self.config.limits)
+        try:
+            return self._evaluate_situation(d, obs, lane, running_overtake=False)
+        finally:
+            self.scaler, self.time_scalings = scaler, count
 
     def _evaluate_situation(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
                             running_overtake: bool, pass_lane: int | None = None) -> CandidateEvaluation:
@@ -425,12 +448,33 @@ class PaperPlanner:
         ok = s_res[overtaking] >= cfg.overtake_min_scale
         if front is not None:
             ok &= s_res[overtaking] * v_nom >= vel[front, 0] + cfg.min_passing_speed_gain
-        best_overtake = select_candidate(np.where(ok, s_res[overtaking], np.nan)) if len(overtaking) else None
+        admissible = overtaking[ok]
+        ranking = admissible[preference_order(s_res[admissible])]
+        time_feasible, profiles, best_overtake = self._time_scale_ranked(family, ranking, s_res, v_nom, d, pos, vel)
         return CandidateEvaluation(
-            family=family, searched=searched, s_res=s_res, nominal_speed=v_nom,
-            best_overtake=None if best_overtake is None else int(overtaking[best_overtake]),
-            front=front, assessment=assessment, pass_lane=pass_lane,
+            family=family, searched=searched, s_res=s_res, nominal_speed=v_nom, best_overtake=best_overtake,
+            front=front, assessment=assessment, pass_lane=pass_lane, time_feasible=time_feasible, profiles=profiles,
         )
+
+    def _time_scale_ranked(self, family: CandidateSet, ranking: np.ndarray, s_res: np.ndarray, v_nom: float,
+                           d: DecodedObservation, pos: np.ndarray, vel: np.ndarray
+                           ) -> tuple[np.ndarray, dict[int, tuple[TimedTrajectory, bool]], int | None]:
+        """Time-scale the ranked admissible candidates (III-C, III-E): all of them with
+        ``time_scale_all`` (the paper's search), else up to the first feasible one. Returns the
+        per-candidate status (1 feasible, 0 not, -1 not time-scaled), the feasible profiles and the
+        best-ranked feasible index (None if none)."""
+        status = np.full(len(family), -1, dtype=np.int8)
+        profiles: dict[int, tuple[TimedTrajectory, bool]] = {}
+        best: int | None = None
+        for j in ranking:
+            profile = self._profile(family, int(j), float(s_res[j]) * v_nom, d, pos, vel)
+            status[j] = profile is not None
+            if profile is not None:
+                profiles[int(j)] = profile
+                best = int(j) if best is None else best
+                if not self.config.time_scale_all:
+                    break
+        return status, profiles, best
 
     def _evaluate(self, ego: EgoState, obs: np.ndarray, pos: np.ndarray, vel: np.ndarray, front: int | None,
                   home_y: float, pass_lane: int, pass_offset: float, v_nom: float) -> tuple[CandidateSet, np.ndarray, np.ndarray]:
@@ -514,34 +558,55 @@ class PaperPlanner:
         return recommend(assessment, feasible)
 
     # ------------------------------------------------------------------ time scaling (III-E)
+    def _profile(self, family: CandidateSet, j: int, v_target: float, d: DecodedObservation,
+                 pos: np.ndarray, vel: np.ndarray) -> tuple[TimedTrajectory, bool] | None:
+        """Candidate ``j`` time-scaled to ``v_target`` (eqs. 8-15) from the ego's speed and
+        acceleration, or the start-up creep profile near standstill (flag True): None when the SCP
+        fails or the timed plan enters a traffic ellipse within ``plan_check_horizon``."""
+        v0 = max(d.ego_speed, 0.1)
+        a0 = float(np.clip(self.last_action[0], -self.config.limits.ax_max, self.config.limits.ax_max))
+        check = PLAN_CHECK_SHRINK * self.semi_axes
+        if not v_target > 0.05:  # also NaN: nothing to time-scale
+            return None
+        if v_target > v0 + 0.5 and d.ego_speed < self.config.creep_speed:
+            # Start-up from (near) standstill, where udot = exp(Q(u)) cannot fit: a constant
+            # acceleration profile along the candidate, counted as a creep when executed.
+            path_xy = family.subset([j]).derivatives(self._u_out, 0)[0][0]
+            traj = braking_trajectory(path_xy, v0, a0, self.config.creep_acceleration, v_target)
+            if not trajectory_collides(traj, pos, vel, check, self.config.plan_check_horizon):
+                return traj, True
+        path = [a[0] for a in family.subset([j]).derivatives(self.scaler.u_grid, 3)]
+        self.time_scalings += 1
+        result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target)
+        if not (result.success or result.feasible):
+            return None
+        out_path = [a[0] for a in family.subset([j]).derivatives(self._u_out, 2)]
+        try:
+            traj = result.trajectory(self._u_out, out_path)
+        except ValueError:  # degenerate profile (e.g. udot underflow)
+            return None
+        if trajectory_collides(traj, pos, vel, check, self.config.plan_check_horizon):
+            return None
+        return traj, False
+
     def _time_scale(self, family: CandidateSet, choice: int, s_res: np.ndarray, searched: np.ndarray,
-                    d: DecodedObservation, v_nom: float, state: BrokerState, pos: np.ndarray, vel: np.ndarray) -> Plan:
-        """Time-scale the chosen candidate (eqs. 8-15); a failed or colliding profile becomes the braking fallback."""
+                    d: DecodedObservation, v_nom: float, state: BrokerState, pos: np.ndarray, vel: np.ndarray,
+                    profiles: dict[int, tuple[TimedTrajectory, bool]] | None = None) -> Plan:
+        """The executed plan: the chosen candidate's time-scaled profile (eqs. 8-15; reused from the
+        search when it was time-scaled there), or the SLOW-DOWN braking fallback when it is infeasible."""
         s = float(s_res[choice])
         kind = "overtake" if family.kind[choice] == OVERTAKE else "lane-keep"
         v0 = max(d.ego_speed, 0.1)
         a0 = float(np.clip(self.last_action[0], -self.config.limits.ax_max, self.config.limits.ax_max))
         if state is BrokerState.RUN_FOLLOW_LANE and kind == "lane-keep" and not (s < 1.0):
             s = 1.0 if not math.isnan(s) else s
-        if not math.isnan(s) and s * v_nom > v0 + 0.5 and d.ego_speed < self.config.creep_speed:
-            # Start-up from (near) standstill, where udot = exp(Q(u)) cannot fit: a constant
-            # acceleration profile along the chosen (admissible) candidate, counted as a creep.
-            self.creeps += 1
-            path_xy = family.subset([choice]).derivatives(self._u_out, 0)[0][0]
-            traj = braking_trajectory(path_xy, v0, a0, self.config.creep_acceleration, s * v_nom)
-            if not trajectory_collides(traj, pos, vel, PLAN_CHECK_SHRINK * self.semi_axes, self.config.plan_check_horizon):
-                return Plan(traj, int(choice), kind, s, s_res, searched, family)
-        if not math.isnan(s) and s * v_nom > 0.05:
-            path = [a[0] for a in family.subset([choice]).derivatives(self.scaler.u_grid, 3)]
-            result = self.scaler.solve(path, v0=v0, a0=a0, v_target=s * v_nom)
-            if result.success or result.feasible:
-                out_path = [a[0] for a in family.subset([choice]).derivatives(self._u_out, 2)]
-                try:
-                    traj = result.trajectory(self._u_out, out_path)
-                except ValueError:  # degenerate profile (e.g. udot underflow): fall back below
-                    traj = None
-                if traj is not None and not trajectory_collides(traj, pos, vel, PLAN_CHECK_SHRINK * self.semi_axes, self.config.plan_check_horizon):
-                    return Plan(traj, int(choice), kind, s, s_res, searched, family)
+        profile = (profiles or {}).get(int(choice)) if kind == "overtake" else None
+        if profile is None:
+            profile = self._profile(family, int(choice), s * v_nom, d, pos, vel)
+        if profile is not None:
+            traj, creep = profile
+            self.creeps += int(creep)
+            return Plan(traj, int(choice), kind, s, s_res, searched, family)
         self.fallbacks += 1
         keep = family.subset([0]).derivatives(self._u_out, 0)[0][0]
         v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)

@@ -51,6 +51,7 @@ __all__ = [
     "predict_constant_velocity",
     "forbidden_intervals",
     "resultant_scale",
+    "preference_order",
     "select_candidate",
     "inflated_radius",
     "scale_factors",
@@ -337,15 +338,21 @@ def resultant_scale(lo: np.ndarray, hi: np.ndarray, s_min: float, s_max: float) 
     return np.where(np.isfinite(best), s_res, np.nan)
 
 
-def select_candidate(s_res: np.ndarray) -> int | None:
-    """Index of the candidate whose s_res is closest to 1 (section III-D); None if all NaN; ties -> lowest."""
+def preference_order(s_res: np.ndarray) -> np.ndarray:
+    """Indices of the non-NaN entries of ``s_res`` from closest to 1 to farthest (section III-D:
+    the trajectory whose scale is closest to 1 is preferred); ties keep the lower index."""
     s_res = np.asarray(s_res, dtype=float)
     if s_res.ndim != 1:
         raise ValueError(f"s_res must be 1-D (N,), got shape {s_res.shape}")
     dist = np.where(np.isnan(s_res), np.inf, np.abs(s_res - 1.0))
-    if dist.size == 0 or not np.isfinite(dist).any():
-        return None
-    return int(np.argmin(dist))
+    order = np.argsort(dist, kind="stable")
+    return order[np.isfinite(dist[order])]
+
+
+def select_candidate(s_res: np.ndarray) -> int | None:
+    """Index of the candidate whose s_res is closest to 1 (section III-D); None if all NaN; ties -> lowest."""
+    order = preference_order(s_res)
+    return int(order[0]) if order.size else None
 
 
 def inflated_radius(

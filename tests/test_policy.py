@@ -9,6 +9,7 @@ import pytest
 import overtake_env  # noqa: F401
 from planners import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
 from planners.behaviour import BrokerState
+from planners.primitives import PrimitiveConfig
 from planners.time_scaling import TimeScalingLimits
 
 
@@ -168,3 +169,64 @@ def test_reused_planner_drives_like_a_fresh_one():
     reused = _capped_actions(env, shared, 502)
     fresh = _capped_actions(env, HeuristicPerturbationPlanner(env), 502)
     assert reused.shape == fresh.shape and np.array_equal(reused, fresh)
+
+
+def _plan_log(env, planner, seed):
+    """(candidate, kind) of every replan and the actions of one episode."""
+    obs, _ = env.reset(seed=seed)
+    planner.reset()
+    plans, actions = [], []
+    while True:
+        action, _ = planner.predict(obs)
+        actions.append(action)
+        if planner.last_info["replanned"]:
+            plans.append((planner.plan.candidate, planner.plan.kind))
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            return plans, np.array(actions)
+
+
+@pytest.mark.parametrize("env_id,seed,grid", [
+    ("overtake-v0", 10001, (4, 5)),
+    ("overtake-dense-v0", 10002, (4, 5)),
+    pytest.param("overtake-v0", 10001, (8, 10), marks=pytest.mark.slow),
+])
+def test_time_scaling_every_admissible_candidate_makes_the_same_choice(env_id, seed, grid):
+    """The paper's search (time-scale all admissible candidates, then take the best-ranked feasible
+    one) and the early-stopping default choose the same plans; only the SCP count differs."""
+    env = gym.make(env_id)
+    primitives = PrimitiveConfig(P=grid[0], Q=grid[1])
+    lazy = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=primitives))
+    full = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=primitives, time_scale_all=True))
+    plans_lazy, actions_lazy = _plan_log(env, lazy, seed)
+    plans_full, actions_full = _plan_log(env, full, seed)
+    assert plans_lazy == plans_full and any(kind == "overtake" for _, kind in plans_lazy)
+    np.testing.assert_allclose(actions_lazy, actions_full, atol=1e-6)
+    assert full.time_scalings > 3 * lazy.time_scalings
+
+
+def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch):
+    """The optimum is the best-ranked admissible candidate whose time scaling is feasible (III-C/E):
+    make the first-ranked one fail and the next one in |s_res - 1| order is chosen, no fallback."""
+    from planners.velocity_obstacle import preference_order
+
+    env = gym.make("overtake-v0")
+    obs, _ = env.reset(seed=0, options={"scenario": {"ego": {"lane": 1, "x": 60.0, "speed": 14.0},
+                                                      "vehicles": [{"lane": 1, "x": 95.0, "speed": 6.0}]}})
+    planner = HeuristicPerturbationPlanner(env, config=PlannerConfig(time_scale_all=True))
+    ev = planner.evaluate_candidates(obs)
+    ranked = np.flatnonzero(ev.time_feasible >= 0)
+    ranked = ranked[preference_order(ev.s_res[ranked])]
+    assert len(ranked) > 2 and ev.best_overtake == ranked[0] and (ev.time_feasible[ranked] == 1).all()
+    assert set(ev.profiles) == set(ranked.tolist())
+    original = PaperPlanner._profile
+
+    def failing(self, family, j, *args):
+        return None if j == ranked[0] else original(self, family, j, *args)
+
+    monkeypatch.setattr(PaperPlanner, "_profile", failing)
+    ev2 = planner.evaluate_candidates(obs)
+    assert ev2.best_overtake == ranked[1] and ev2.time_feasible[ranked[0]] == 0
+    lazy = HeuristicPerturbationPlanner(env)
+    ev3 = lazy.evaluate_candidates(obs)
+    assert ev3.best_overtake == ranked[1] and (ev3.time_feasible >= 0).sum() == 2
