@@ -5,10 +5,12 @@ Subcommands::
     overtake-bench list
         registered policies, their kind, action config and whether they can run here
     overtake-bench leaderboard [--policies a,b] [--envs x,y] [--episodes N] [--seed S]
-                               [--workers W] [--backend {local,ray}] [--out results/] [--fresh]
-        every available policy x every env id x N evaluation seeds -> OUT/leaderboard.csv
-        (per episode, the resumable cache), OUT/leaderboard.md (mean and 95 % CI per metric),
-        OUT/leaderboard.png (success vs comfort)
+                               [--train-seeds 0,1,2] [--workers W] [--backend {local,ray}]
+                               [--out results/] [--fresh]
+        every available policy x every env id x N evaluation seeds (an RL policy: x every
+        training seed's checkpoint present, pooled into one row) -> OUT/leaderboard.csv
+        (per episode, the resumable cache), OUT/leaderboard.md (mean and 95 % CI per metric,
+        per-training-seed breakdown), OUT/leaderboard.png (success vs comfort)
     overtake-bench ci [--policies a,b] [--thresholds benchmarks/ci_thresholds.json]
                       [--min-success X] [--max-collision Y] [--episodes N] [--envs x,y]
         a small fixed suite; exit status 1 if a policy's success rate is below its minimum or its
@@ -23,7 +25,7 @@ import os
 import shlex
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 DEFAULT_EPISODES = 100
 """Episodes per (policy, env) of the default leaderboard suite (measured: see leaderboard.md)."""
@@ -37,24 +39,28 @@ def _csv_list(text: str) -> list[str]:
     return items
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
-    return value
+def _int_at_least(low: int) -> Callable[[str], int]:
+    """An argparse ``type``: an integer >= ``low``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
+        return value
+
+    return parse
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
+_positive_int = _int_at_least(1)
+_non_negative_int = _int_at_least(0)
+
+
+def _seed_list(text: str) -> list[int]:
+    """An argparse ``type``: a comma-separated list of integers >= 0 (training seeds)."""
+    return sorted({_non_negative_int(item) for item in _csv_list(text)})
 
 
 def _rate(text: str) -> float:
@@ -98,6 +104,9 @@ def _add_suite_arguments(p: argparse.ArgumentParser, episodes: int | None, seed:
                    help=f"episodes per (policy, env) (default: {episodes})")
     p.add_argument("--seed", type=_non_negative_int, default=seed,
                    help=f"offset of the evaluation seeds: episodes use seeds 10000 + SEED + i (default: {seed})")
+    p.add_argument("--train-seeds", type=_seed_list, default=None,
+                   help="comma-separated training seeds of the RL checkpoints to evaluate, each on the same "
+                        "episodes and pooled into one row (default: every seed present)")
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
                    help="parallel worker processes (default: all cores)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
@@ -133,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
 # --------------------------------------------------------------------------- subcommands
 
 def _cmd_list() -> int:
-    from benchmarks.policies import get_policy_spec, list_policies, policy_availability
+    from benchmarks.policies import get_policy_spec, list_policies, policy_availability, policy_train_seeds
 
     import overtake_env
 
@@ -143,7 +152,10 @@ def _cmd_list() -> int:
         spec = get_policy_spec(name)
         action = (spec.action_config or {"action": {"type": "continuous", "normalized": False}})["action"]
         reason = policy_availability(name, env0)
+        seeds = policy_train_seeds(name, env0)
         status = "ok" if reason is None else f"UNAVAILABLE ({reason})"
+        if reason is None and seeds is not None:
+            status += f" (training seeds {', '.join(map(str, seeds))} on {env0})"
         print(f"{name:<16} {spec.kind:<9} {json.dumps(action):<38} {status}; {spec.description}")
     return 0
 
@@ -159,7 +171,7 @@ def _cmd_leaderboard(args: argparse.Namespace, argv: Sequence[str]) -> int:
     out: Path = args.out
     csv_path = out / "leaderboard.csv"
     result = run_suite(policies, envs, args.episodes, args.seed, args.env_config, csv_path, args.backend,
-                       args.workers, progress=not args.no_progress, fresh=args.fresh)
+                       args.workers, progress=not args.no_progress, fresh=args.fresh, train_seeds=args.train_seeds)
     if not result.rows:
         print("[overtake-bench] no policy could run; nothing written", file=sys.stderr)
         return 1
@@ -214,7 +226,7 @@ def _cmd_ci(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argu
     seed = args.seed if args.seed is not None else int(suite.get("seed", 0))
     csv_path = args.out / "ci.csv" if args.out else None
     result = run_suite(policies, envs, episodes, seed, args.env_config, csv_path, args.backend, args.workers,
-                       progress=not args.no_progress, fresh=args.fresh)
+                       progress=not args.no_progress, fresh=args.fresh, train_seeds=args.train_seeds)
     failed = False
     for (policy, env_id), reason in result.skipped.items():
         print(f"FAIL {policy} on {env_id}: unavailable: {reason}")

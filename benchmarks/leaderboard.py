@@ -9,6 +9,12 @@ Intervals (``confidence`` = 0.95 by default):
   episodes where the metric is defined (``time_to_complete_s`` over successful episodes only);
 * ``min_ttc_s``: median with a percentile-bootstrap interval (it is inf for episodes where no
   vehicle ever closed in, which a mean cannot carry).
+
+Trained policies (rows with a ``train_seed``): a row pools every training seed's episodes (each
+seed's checkpoint ran the same evaluation seeds), so its ``n`` is training seeds x episodes. The
+intervals treat those results as independent, i.e. they leave out the spread between training
+runs; the report therefore also gives the per-seed breakdown and flags rows with fewer than
+:data:`benchmarks.policies.MIN_TRAIN_SEEDS` training seeds.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from scipy import stats
 
+from benchmarks.policies import MIN_TRAIN_SEEDS, TRAIN_STEPS, train_command
 from benchmarks.runner import COMFORT_BOUNDS, EVAL_SEED_BASE, TRAINING_SEED_LIMIT
 
 RATE_METRICS = ("success", "collision", "offroad", "comfortable")
@@ -126,15 +133,28 @@ def bootstrap_interval(values: Iterable[float], statistic: Any = np.median, conf
     return Estimate(value, float(low), float(high), n)
 
 
-def aggregate(rows: Sequence[dict[str, Any]], confidence: float = 0.95) -> dict[tuple[str, str], dict[str, Estimate]]:
-    """Per (policy, env_id): every metric's :class:`Estimate` (rates, means, medians), plus ``episodes``."""
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+def _count(n: int) -> Estimate:
+    return Estimate(float(n), math.nan, math.nan, n)
+
+
+def train_seeds_of(rows: Iterable[dict[str, Any]]) -> list[int]:
+    """The distinct training seeds of ``rows``, ascending ([] for a policy that is not trained)."""
+    return sorted({int(r["train_seed"]) for r in rows if r.get("train_seed") is not None})
+
+
+def aggregate(rows: Sequence[dict[str, Any]], confidence: float = 0.95,
+              by_train_seed: bool = False) -> dict[tuple, dict[str, Estimate]]:
+    """Per (policy, env_id) (and training seed, if ``by_train_seed``): every metric's
+    :class:`Estimate` (rates, means, medians), plus the counts ``episodes`` and ``train_seeds``
+    (distinct training seeds pooled; 0 for a policy that is not trained)."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
     for row in rows:
-        groups.setdefault((row["policy"], row["env_id"]), []).append(row)
-    out: dict[tuple[str, str], dict[str, Estimate]] = {}
+        key = (row["policy"], row["env_id"]) + ((row.get("train_seed"),) if by_train_seed else ())
+        groups.setdefault(key, []).append(row)
+    out: dict[tuple, dict[str, Estimate]] = {}
     for key, group in groups.items():
         n = len(group)
-        entry: dict[str, Estimate] = {"episodes": Estimate(float(n), math.nan, math.nan, n)}
+        entry: dict[str, Estimate] = {"episodes": _count(n), "train_seeds": _count(len(train_seeds_of(group)))}
         for metric in RATE_METRICS:
             k = sum(bool(r[metric]) for r in group)
             low, high = wilson_interval(k, n, confidence)
@@ -172,15 +192,59 @@ DETAIL_COLUMNS = (
 )
 
 
-def _table(agg: dict[tuple[str, str], dict[str, Estimate]], columns: Sequence[tuple[str, str, float, int]],
-           order: Sequence[tuple[str, str]]) -> list[str]:
-    header = "| policy | env | episodes | " + " | ".join(c[1] for c in columns) + " |"
-    lines = [header, "|" + "---|" * (3 + len(columns))]
+SEED_COLUMNS = tuple(c for c in (*MAIN_COLUMNS, *DETAIL_COLUMNS)
+                     if c[0] in ("success", "collision", "offroad", "time_to_complete_s", "return"))
+"""Columns of the per-training-seed breakdown."""
+FEW_SEEDS_MARK = "(!)"
+"""Marks the training-seed count of a row with fewer than MIN_TRAIN_SEEDS seeds."""
+
+
+def _seeds_cell(e: dict[str, Estimate]) -> str:
+    k = e["train_seeds"].n
+    if k == 0:
+        return "-"
+    return f"{k} {FEW_SEEDS_MARK}" if k < MIN_TRAIN_SEEDS else str(k)
+
+
+def _table(agg: dict[tuple, dict[str, Estimate]], columns: Sequence[tuple[str, str, float, int]],
+           order: Sequence[tuple], key_names: Sequence[str] = ("policy", "env"), seeds_column: bool = True) -> list[str]:
+    """A Markdown table: the key cells, ``episodes``, the training-seed count (``seeds_column``), ``columns``."""
+    names = [*key_names, "episodes", *(["train seeds"] if seeds_column else []), *(c[1] for c in columns)]
+    lines = ["| " + " | ".join(names) + " |", "|" + "---|" * len(names)]
     for key in order:
         e = agg[key]
-        cells = [e[m].format(scale, digits) for m, _, scale, digits in columns]
-        lines.append(f"| {key[0]} | {key[1]} | {e['episodes'].n} | " + " | ".join(cells) + " |")
+        cells = [*(str(k) for k in key), str(e["episodes"].n), *([_seeds_cell(e)] if seeds_column else []),
+                 *(e[m].format(scale, digits) for m, _, scale, digits in columns)]
+        lines.append("| " + " | ".join(cells) + " |")
     return lines
+
+
+def _train_seed_section(rows: Sequence[dict[str, Any]], order: Sequence[tuple[str, str]], confidence: float) -> list[str]:
+    """The per-training-seed breakdown of the trained rows and the rows with too few seeds ([] if none)."""
+    trained = [key for key in order if train_seeds_of(r for r in rows if (r["policy"], r["env_id"]) == key)]
+    if not trained:
+        return []
+    per_seed = aggregate([r for r in rows if (r["policy"], r["env_id"]) in set(trained)], confidence, by_train_seed=True)
+    seed_order = [k for key in trained for k in sorted((k for k in per_seed if k[:2] == key), key=lambda k: k[2])]
+    lines = ["## Training seeds", "",
+             "Trained policies: each row above pools the evaluation episodes of every training seed's checkpoint "
+             f"(`episodes` = training seeds x evaluation seeds). Its interval treats them as independent, so it "
+             f"leaves out the spread between training runs: read it with the per-seed rows below. "
+             f"{FEW_SEEDS_MARK}: fewer than {MIN_TRAIN_SEEDS} training seeds.", ""]
+    for policy, env_id in trained:
+        present = sorted(k[2] for k in per_seed if k[:2] == (policy, env_id))
+        if len(present) >= MIN_TRAIN_SEEDS:
+            continue
+        more = [k for k in range(MIN_TRAIN_SEEDS + len(present)) if k not in present][:MIN_TRAIN_SEEDS - len(present)]
+        hint = (f"; train more with `{train_command(policy, env_id, more[0])}`"
+                + (f" (likewise `--seed {', '.join(map(str, more[1:]))}`)" if len(more) > 1 else "")
+                if policy in TRAIN_STEPS else "")
+        lines.append(f"- {FEW_SEEDS_MARK} `{policy}` on `{env_id}`: {len(present)} training seed"
+                     f"{'' if len(present) == 1 else 's'} ({', '.join(map(str, present))}), fewer than "
+                     f"{MIN_TRAIN_SEEDS}{hint}")
+    if lines[-1]:
+        lines.append("")
+    return lines + _table(per_seed, SEED_COLUMNS, seed_order, ("policy", "env", "train seed"), seeds_column=False) + [""]
 
 
 def markdown_report(rows: Sequence[dict[str, Any]], command: str, skipped: dict[tuple[str, str], str] | None = None,
@@ -205,7 +269,7 @@ def markdown_report(rows: Sequence[dict[str, Any]], command: str, skipped: dict[
         f"Generated by `{command}` with overtake-env {version} (Python {platform.python_version()}) on {date}.",
         f"Per-episode rows: `{csv_name}`." + (f" Plot: `{plot_name}`." if plot_name else ""),
         "",
-        f"Evaluation seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per env; evaluation seeds are "
+        f"Evaluation seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per env and training seed; evaluation seeds are "
         f">= {EVAL_SEED_BASE}, training uses seeds < {TRAINING_SEED_LIMIT})." if seeds else "No episodes.",
         f"Cells: estimate [{pct} % CI]. Rates: Wilson score interval. Continuous metrics: mean with a "
         "Student-t interval (time to complete over successful episodes only). Min TTC: median with a "
@@ -214,6 +278,9 @@ def markdown_report(rows: Sequence[dict[str, Any]], command: str, skipped: dict[
         f"{b['lon_acc_max']}] m/s^2, |lateral acceleration| <= {b['lat_acc_abs']} m/s^2, |yaw rate| <= "
         f"{b['yaw_rate_abs']} rad/s, |longitudinal jerk| <= {b['lon_jerk_abs']} m/s^3; 'comfortable' = the "
         "whole episode within them. Planning time: wall time of predict() measured by the runner.",
+        "Train seeds: how many training seeds (checkpoints) a trained policy's row pools, each run on the same "
+        f"evaluation seeds (- for policies that are not trained; {FEW_SEEDS_MARK}: fewer than {MIN_TRAIN_SEEDS}); "
+        "see 'Training seeds' for the per-seed results.",
         "",
         "## Results",
         "",
@@ -223,6 +290,7 @@ def markdown_report(rows: Sequence[dict[str, Any]], command: str, skipped: dict[
         "",
         *_table(agg, DETAIL_COLUMNS, order),
         "",
+        *_train_seed_section(rows, order, confidence),
     ]
     if skipped:
         lines += ["## Skipped (not available here)", ""]

@@ -15,10 +15,14 @@ Registered names: ``constant-speed``, ``idm-mobil``, ``frenet`` (:mod:`benchmark
 imported lazily), ``ppo``, ``sac``, ``dqn`` (SB3 checkpoints, loaded lazily).
 
 RL checkpoints: ``<models_dir>/<algo>-<env_id>-seed<k>.zip`` with ``models_dir`` =
-``$OVERTAKE_MODELS_DIR`` or ``results/models`` of the repository; the lowest ``k`` present is
-used. Optional files next to it: ``<stem>.json`` (metadata; if it has ``"env_id"`` or
-``"action"`` keys they must match what the leaderboard runs) and ``<stem>.vecnormalize.pkl``
-(SB3 ``VecNormalize`` statistics, applied to the observation before ``model.predict``).
+``$OVERTAKE_MODELS_DIR`` or ``results/models`` of the repository; ``k`` is the training seed.
+Every ``k`` present is a separate agent: :func:`policy_train_seeds` lists them and
+``make_policy(name, env_id, train_seed=k)`` loads one (the lowest ``k`` when ``train_seed`` is
+None); the leaderboard evaluates each and pools them into one row. Optional files next to it:
+``<stem>.json`` (metadata; if it has ``"env_id"`` or ``"action"`` keys they must match what the
+leaderboard runs) and ``<stem>.vecnormalize.pkl`` (SB3 ``VecNormalize`` statistics, applied to the
+observation before ``model.predict``). :func:`train_command` names the command that trains a
+missing checkpoint.
 """
 
 from __future__ import annotations
@@ -40,24 +44,33 @@ ACTION_DISCRETE_META = {"action": {"type": "discrete_meta"}}
 """highway-env's DiscreteMetaAction (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER)."""
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --seed 0"
-"""How to produce a missing RL checkpoint (quoted in the error message)."""
+TRAIN_STEPS = {"ppo": 300_000, "sac": 100_000, "dqn": 200_000}
+"""Training budget per algorithm that the shipped checkpoints used (``steps`` in their metadata)."""
+TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --steps {steps} --seed {seed}"
+"""How to produce a missing RL checkpoint (quoted in error messages; see :func:`train_command`)."""
+MIN_TRAIN_SEEDS = 3
+"""Training seeds an RL leaderboard row should pool (issue 5); the report flags rows with fewer."""
 
 __all__ = [
     "ACTION_CONTINUOUS",
     "ACTION_DISCRETE_META",
     "ACTION_NORMALIZED",
+    "MIN_TRAIN_SEEDS",
     "PolicySpec",
     "PolicyUnavailable",
     "SB3Policy",
+    "check_train_seed",
     "find_checkpoint",
+    "find_checkpoints",
     "get_policy_spec",
     "list_policies",
     "make_policy",
     "models_dir",
     "policy_availability",
     "policy_env_config",
+    "policy_train_seeds",
     "register_policy",
+    "train_command",
 ]
 
 
@@ -69,23 +82,31 @@ class PolicyUnavailable(RuntimeError):
 @dataclass(frozen=True)
 class PolicySpec:
     """One registry entry: factory, the action config the policy needs, its kind
-    (``baseline``, ``planner`` or ``rl``), a one-line description and an availability check."""
+    (``baseline``, ``planner`` or ``rl``), a one-line description, an availability check and,
+    for trained policies, the training seeds present per env (the factory then also takes a
+    ``train_seed`` keyword)."""
 
     name: str
-    factory: Callable[[str, dict], Any]
+    factory: Callable[..., Any]
     description: str
     action_config: dict | None = None
     kind: str = "baseline"
     availability: Callable[[str], str | None] | None = None  # env_id -> None if ok, else the reason
+    train_seeds: Callable[[str], list[int]] | None = None  # env_id -> training seeds present, ascending
 
 
 _REGISTRY: dict[str, PolicySpec] = {}
 
 
-def register_policy(name: str, factory: Callable[[str, dict], Any], *, description: str,
+def register_policy(name: str, factory: Callable[..., Any], *, description: str,
                     action_config: dict | None = None, kind: str = "baseline",
-                    availability: Callable[[str], str | None] | None = None, overwrite: bool = False) -> PolicySpec:
-    """Add a policy to the registry (``ValueError`` if the name is taken and not ``overwrite``)."""
+                    availability: Callable[[str], str | None] | None = None,
+                    train_seeds: Callable[[str], list[int]] | None = None, overwrite: bool = False) -> PolicySpec:
+    """Add a policy to the registry (``ValueError`` if the name is taken and not ``overwrite``).
+
+    ``train_seeds`` (env_id -> the training seeds present) marks a policy with one trained agent
+    per seed; its factory is called as ``factory(env_id, env_config, train_seed=k)``.
+    """
     if not isinstance(name, str) or not re.fullmatch(r"[a-z0-9][a-z0-9_.-]*", name):
         raise ValueError(f"policy name must be lower-case letters, digits, '-', '_' or '.', got {name!r}")
     if name in _REGISTRY and not overwrite:
@@ -94,7 +115,9 @@ def register_policy(name: str, factory: Callable[[str, dict], Any], *, descripti
         raise TypeError(f"factory of policy {name!r} must be callable, got {type(factory).__name__}")
     if kind not in ("baseline", "planner", "rl"):
         raise ValueError(f"policy kind must be 'baseline', 'planner' or 'rl', got {kind!r}")
-    spec = PolicySpec(name, factory, description, action_config, kind, availability)
+    if train_seeds is not None and not callable(train_seeds):
+        raise TypeError(f"train_seeds of policy {name!r} must be callable or None, got {type(train_seeds).__name__}")
+    spec = PolicySpec(name, factory, description, action_config, kind, availability, train_seeds)
     _REGISTRY[name] = spec
     return spec
 
@@ -133,10 +156,32 @@ def policy_env_config(name: str, env_config: dict | None = None) -> dict:
     return config
 
 
-def make_policy(name: str, env_id: str, env_config: dict | None = None) -> Any:
-    """Build policy ``name`` for ``env_id`` (``PolicyUnavailable`` if it cannot be built here)."""
+def make_policy(name: str, env_id: str, env_config: dict | None = None, train_seed: int | None = None) -> Any:
+    """Build policy ``name`` for ``env_id`` (``PolicyUnavailable`` if it cannot be built here).
+
+    ``train_seed`` picks the agent of one training seed (policies registered with ``train_seeds``
+    only; None: the lowest seed present); ``ValueError`` for a policy that is not trained.
+    """
     spec = get_policy_spec(name)
-    return spec.factory(env_id, policy_env_config(name, env_config))
+    config = policy_env_config(name, env_config)
+    if train_seed is None:
+        return spec.factory(env_id, config)
+    if spec.train_seeds is None:
+        raise ValueError(f"policy {name!r} has no training seeds; train_seed must be None, got {train_seed!r}")
+    return spec.factory(env_id, config, train_seed=check_train_seed(train_seed))
+
+
+def policy_train_seeds(name: str, env_id: str) -> list[int] | None:
+    """The training seeds of ``name`` present for ``env_id``, ascending (None: not a trained policy)."""
+    spec = get_policy_spec(name)
+    return None if spec.train_seeds is None else list(spec.train_seeds(env_id))
+
+
+def check_train_seed(train_seed: Any) -> int:
+    """``train_seed`` as an int; ``ValueError`` unless it is an integer >= 0 (not a bool)."""
+    if isinstance(train_seed, bool) or not isinstance(train_seed, (int, np.integer)) or train_seed < 0:
+        raise ValueError(f"train_seed must be an integer >= 0, got {train_seed!r}")
+    return int(train_seed)
 
 
 def policy_availability(name: str, env_id: str) -> str | None:
@@ -234,21 +279,43 @@ def models_dir() -> Path:
     return Path(os.environ.get("OVERTAKE_MODELS_DIR", REPO_ROOT / "results" / "models"))
 
 
-def find_checkpoint(algo: str, env_id: str, directory: Path | None = None) -> Path:
-    """The checkpoint ``<algo>-<env_id>-seed<k>.zip`` with the lowest k (``PolicyUnavailable`` if none)."""
+def train_command(algo: str, env_id: str, seed: int = 0) -> str:
+    """The command that trains the checkpoint ``<algo>-<env_id>-seed<seed>.zip`` with the budget
+    of the shipped checkpoints (:data:`TRAIN_STEPS`)."""
+    if algo not in TRAIN_STEPS:
+        raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(TRAIN_STEPS)}")
+    return TRAIN_COMMAND.format(algo=algo, env_id=env_id, steps=TRAIN_STEPS[algo], seed=check_train_seed(seed))
+
+
+def find_checkpoints(algo: str, env_id: str, directory: Path | None = None) -> dict[int, Path]:
+    """Training seed k -> checkpoint ``<algo>-<env_id>-seed<k>.zip`` for every k present, ascending
+    ({} if none or the folder does not exist)."""
     directory = Path(directory) if directory is not None else models_dir()
+    if not directory.is_dir():
+        return {}
     pattern = re.compile(rf"{re.escape(algo)}-{re.escape(env_id)}-seed(\d+)\.zip")
-    found = sorted(
-        (int(m.group(1)), p) for p in (directory.glob(f"{algo}-{env_id}-seed*.zip") if directory.is_dir() else [])
-        if (m := pattern.fullmatch(p.name))
+    found = ((m, p) for p in directory.glob(f"{algo}-{env_id}-seed*.zip") if (m := pattern.fullmatch(p.name)))
+    return dict(sorted((int(m.group(1)), p) for m, p in found))
+
+
+def find_checkpoint(algo: str, env_id: str, directory: Path | None = None, train_seed: int | None = None) -> Path:
+    """The checkpoint of training seed ``train_seed`` (None: the lowest present); ``PolicyUnavailable``
+    naming the expected file and the training command if there is none."""
+    directory = Path(directory) if directory is not None else models_dir()
+    found = find_checkpoints(algo, env_id, directory)
+    if train_seed is None and found:
+        return next(iter(found.values()))
+    if train_seed is not None and check_train_seed(train_seed) in found:
+        return found[int(train_seed)]
+    seed = 0 if train_seed is None else int(train_seed)
+    example = directory / f"{algo}-{env_id}-seed{seed}.zip"
+    wanted = f"{directory / f'{algo}-{env_id}-seed<k>.zip'} (e.g. {example})" if train_seed is None else str(example)
+    present = f"; training seeds present: {list(found)}" if found else ""
+    raise PolicyUnavailable(
+        f"no {algo.upper()} checkpoint for {env_id}{'' if train_seed is None else f' and training seed {seed}'}: "
+        f"expected {wanted} with its metadata json next to it{present}; "
+        f"train one with `{train_command(algo, env_id, seed)}`"
     )
-    if not found:
-        raise PolicyUnavailable(
-            f"no {algo.upper()} checkpoint for {env_id}: expected {directory / f'{algo}-{env_id}-seed<k>.zip'} "
-            f"(e.g. {directory / f'{algo}-{env_id}-seed0.zip'}) with its metadata json next to it; "
-            f"train one with `{TRAIN_COMMAND.format(algo=algo, env_id=env_id)}`"
-        )
-    return found[0][1]
 
 
 class SB3Policy:
@@ -289,11 +356,13 @@ def _rl_availability(algo: str) -> Callable[[str], str | None]:
     return check
 
 
-def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | None = None) -> SB3Policy:
-    """Load the SB3 checkpoint of ``algo`` for ``env_id`` (see the module docstring for the files)."""
+def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | None = None,
+                   train_seed: int | None = None) -> SB3Policy:
+    """Load the SB3 checkpoint of ``algo`` for ``env_id`` and training seed ``train_seed`` (None:
+    the lowest present; see the module docstring for the files)."""
     if algo not in RL_ALGORITHMS:
         raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
-    path = find_checkpoint(algo, env_id, directory)
+    path = find_checkpoint(algo, env_id, directory, train_seed)
     meta_path = path.with_suffix(".json")
     metadata: dict = {}
     if meta_path.is_file():
@@ -322,14 +391,21 @@ def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | N
     return SB3Policy(model, obs_rms, clip_obs, epsilon, metadata, path)
 
 
-def _rl_factory(algo: str) -> Callable[[str, dict], Any]:
-    def factory(env_id: str, env_config: dict) -> Any:
-        return load_rl_policy(algo, env_id, env_config)
+def _rl_factory(algo: str) -> Callable[..., Any]:
+    def factory(env_id: str, env_config: dict, train_seed: int | None = None) -> Any:
+        return load_rl_policy(algo, env_id, env_config, train_seed=train_seed)
 
     return factory
 
 
+def _rl_train_seeds(algo: str) -> Callable[[str], list[int]]:
+    def seeds(env_id: str) -> list[int]:
+        return list(find_checkpoints(algo, env_id))
+
+    return seeds
+
+
 for _algo, (_cls, _action) in RL_ALGORITHMS.items():
     register_policy(_algo, _rl_factory(_algo), kind="rl", action_config=_action,
-                    description=f"stable-baselines3 {_cls} checkpoint ({_action['action']})",
-                    availability=_rl_availability(_algo))
+                    description=f"stable-baselines3 {_cls} checkpoints, one agent per training seed ({_action['action']})",
+                    availability=_rl_availability(_algo), train_seeds=_rl_train_seeds(_algo))

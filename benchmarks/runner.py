@@ -25,12 +25,17 @@ Metrics of one episode (a row; SI units, column names carry the unit):
   per episode, reset by ``reset()``); NaN if the policy reports none,
 * ``steps``, ``return``, ``wall_time_s`` and ``cpu_time_s`` (the whole episode, env included;
   CPU time of the worker process, robust to a loaded machine), ``policy``,
-  ``env_id``, ``seed``, ``config_hash`` (of the effective env config, see :func:`config_hash`),
+  ``env_id``, ``seed``, ``train_seed`` (the training seed of a trained policy's checkpoint; empty
+  for the others), ``config_hash`` (of the effective env config, see :func:`config_hash`),
   ``version`` (overtake-env's). Only the :data:`TIMING_FIELDS` differ between two runs of the
   same episode.
 
-Cache. The per-episode CSV is the cache: rows whose (policy, env_id, seed, config_hash) are
-already there are not recomputed; the file is rewritten through a temp file + ``os.replace``
+Training seeds. A trained policy (``benchmarks.policies.policy_train_seeds`` is not None, the SB3
+agents) has one checkpoint per training seed; a suite runs every training seed present (or the
+ones asked for) on the same evaluation seeds, one row per (policy, env, seed, training seed).
+
+Cache. The per-episode CSV is the cache: rows whose (policy, env_id, seed, train_seed,
+config_hash) are already there are not recomputed; the file is rewritten through a temp file + ``os.replace``
 after every finished chunk, so an interrupted run leaves a valid CSV and resumes where it stopped.
 """
 
@@ -50,7 +55,8 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from benchmarks.policies import make_policy, policy_availability, policy_env_config
+from benchmarks.policies import (check_train_seed, get_policy_spec, list_policies, make_policy, policy_availability,
+                                 policy_env_config, policy_train_seeds)
 
 EVAL_SEED_BASE = 10_000
 """First evaluation seed; evaluation seeds are EVAL_SEED_BASE + seed + i."""
@@ -67,7 +73,7 @@ COMFORT_BOUNDS = {
 """nuPlan's ego comfort bounds (``ego_is_comfortable``)."""
 
 ROW_FIELDS = [
-    "policy", "env_id", "seed", "config_hash", "outcome",
+    "policy", "env_id", "seed", "train_seed", "config_hash", "outcome",
     "success", "collision", "offroad", "comfortable",
     "time_to_complete_s", "mean_speed_mps", "progress_m", "min_ttc_s",
     "max_abs_lat_acc_mps2", "max_abs_jerk_mps3", "comfort_fraction",
@@ -75,11 +81,16 @@ ROW_FIELDS = [
     "steps", "return", "wall_time_s", "cpu_time_s", "version",
 ]
 """Column order of the per-episode CSV."""
-KEY_FIELDS = ("policy", "env_id", "seed", "config_hash")
+KEY_FIELDS = ("policy", "env_id", "seed", "train_seed", "config_hash")
+"""The columns that identify an episode (the cache key, see :func:`row_key`)."""
 TIMING_FIELDS = ("planning_time_median_s", "planning_time_p99_s", "wall_time_s", "cpu_time_s")
 """Wall-clock columns: the only ones that differ between two runs of the same episode."""
 BOOL_FIELDS = ("success", "collision", "offroad", "comfortable")
 INT_FIELDS = ("seed", "steps")
+OPTIONAL_INT_FIELDS = ("train_seed",)
+"""Integer columns that are empty (None) where they do not apply."""
+LEGACY_OPTIONAL_FIELDS = ("train_seed",)
+"""Columns a CSV written before they existed may lack (read as None)."""
 STR_FIELDS = ("policy", "env_id", "config_hash", "outcome", "version")
 
 __all__ = [
@@ -92,9 +103,11 @@ __all__ = [
     "episode_metrics",
     "evaluation_seeds",
     "read_rows",
+    "row_key",
     "run_episode",
     "run_episodes",
     "run_suite",
+    "suite_train_seeds",
     "write_rows_atomic",
 ]
 
@@ -115,21 +128,43 @@ def config_hash(env_config: dict | None) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
+EpisodeKey = tuple[str, str, int, int | None, str]
+"""(policy, env_id, seed, train_seed, config_hash): one episode, the cache key."""
+
+
+def row_key(row: dict[str, Any]) -> EpisodeKey:
+    """The :data:`KEY_FIELDS` of a row (the cache key; equal to its task's :meth:`EpisodeTask.key`)."""
+    train_seed = row.get("train_seed")
+    return (row["policy"], row["env_id"], int(row["seed"]), None if train_seed is None else int(train_seed),
+            row["config_hash"])
+
+
 @dataclass(frozen=True)
 class EpisodeTask:
-    """One episode to run: policy name, env id, seed and the user's env config (before the
-    policy's action config is merged in)."""
+    """One episode to run: policy name, env id, seed, the user's env config (before the policy's
+    action config is merged in) and, for a trained policy, the training seed of its checkpoint."""
 
     policy: str
     env_id: str
     seed: int
     env_config: dict | None = None
+    train_seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.train_seed is not None:
+            check_train_seed(self.train_seed)
 
     def effective_config(self) -> dict:
         return policy_env_config(self.policy, self.env_config)
 
-    def key(self) -> tuple[str, str, int, str]:
-        return (self.policy, self.env_id, int(self.seed), config_hash(self.effective_config()))
+    def key(self) -> EpisodeKey:
+        return (self.policy, self.env_id, int(self.seed), None if self.train_seed is None else int(self.train_seed),
+                config_hash(self.effective_config()))
+
+    def group(self) -> tuple[str, str, int | None, str]:
+        """What one env + policy instance serves: the key without the evaluation seed."""
+        policy, env_id, _, train_seed, chash = self.key()
+        return policy, env_id, train_seed, chash
 
 
 # --------------------------------------------------------------------------- metrics
@@ -220,18 +255,23 @@ def _play(env: Any, policy: Any, seed: int) -> dict[str, Any]:
 
 
 def _row(task: EpisodeTask, metrics: dict[str, Any]) -> dict[str, Any]:
-    policy, env_id, seed, chash = task.key()
-    row = {"policy": policy, "env_id": env_id, "seed": seed, "config_hash": chash, "version": _version(), **metrics}
+    row = {**dict(zip(KEY_FIELDS, task.key())), "version": _version(), **metrics}
     return {k: row[k] for k in ROW_FIELDS}
 
 
-def run_episode(policy_name: str, env_id: str, seed: int, env_config: dict | None = None) -> dict[str, Any]:
-    """Run one evaluation episode of a registered policy and return its row (see module docstring)."""
-    task = EpisodeTask(policy_name, env_id, int(seed), env_config)
+def _make_task_policy(task: EpisodeTask) -> Any:
+    return make_policy(task.policy, task.env_id, task.env_config, train_seed=task.train_seed)
+
+
+def run_episode(policy_name: str, env_id: str, seed: int, env_config: dict | None = None,
+                train_seed: int | None = None) -> dict[str, Any]:
+    """Run one evaluation episode of a registered policy (``train_seed``: which checkpoint of a
+    trained policy, None for the lowest) and return its row (see module docstring)."""
+    task = EpisodeTask(policy_name, env_id, int(seed), env_config, train_seed)
     config = task.effective_config()
     env = _make_env(env_id, config)
     try:
-        policy = make_policy(policy_name, env_id, env_config)
+        policy = _make_task_policy(task)
         return _row(task, _play(env, policy, seed))
     finally:
         env.close()
@@ -239,8 +279,8 @@ def run_episode(policy_name: str, env_id: str, seed: int, env_config: dict | Non
 
 # --------------------------------------------------------------------------- workers
 
-_WORKER_CACHE: dict[tuple[str, str, str], tuple[Any, Any]] = {}
-"""Per-process (policy, env_id, config_hash) -> (env, policy): built once per worker."""
+_WORKER_CACHE: dict[tuple[str, str, int | None, str], tuple[Any, Any]] = {}
+"""Per-process :meth:`EpisodeTask.group` -> (env, policy): built once per worker."""
 
 
 def _worker_init() -> None:
@@ -250,30 +290,30 @@ def _worker_init() -> None:
 
 
 def run_chunk(tasks: Sequence[EpisodeTask], cache: dict | None = None) -> list[dict[str, Any]]:
-    """Run tasks in this process, reusing one env and one policy per (policy, env, config)
-    from ``cache`` (default: this worker process's cache)."""
+    """Run tasks in this process, reusing one env and one policy per (policy, env, training seed,
+    config) from ``cache`` (default: this worker process's cache)."""
     cache = _WORKER_CACHE if cache is None else cache
     rows = []
     for task in tasks:
-        config = task.effective_config()
-        key = (task.policy, task.env_id, config_hash(config))
+        key = task.group()
         if key not in cache:
-            cache[key] = (_make_env(task.env_id, config), make_policy(task.policy, task.env_id, task.env_config))
+            cache[key] = (_make_env(task.env_id, task.effective_config()), _make_task_policy(task))
         env, policy = cache[key]
         try:
             metrics = _play(env, policy, task.seed)
         except Exception as exc:  # name the episode: a worker's traceback alone does not
-            raise RuntimeError(f"episode failed: policy {task.policy!r} on {task.env_id!r}, seed {task.seed}: "
+            trained = "" if task.train_seed is None else f" (training seed {task.train_seed})"
+            raise RuntimeError(f"episode failed: policy {task.policy!r}{trained} on {task.env_id!r}, seed {task.seed}: "
                                f"{type(exc).__name__}: {exc}") from exc
         rows.append(_row(task, metrics))
     return rows
 
 
 def _chunks(tasks: Sequence[EpisodeTask], workers: int, chunk_size: int | None) -> list[list[EpisodeTask]]:
-    """Split tasks into chunks of one (policy, env, config) each, about 4 chunks per worker."""
+    """Split tasks into chunks of one (policy, env, training seed, config) each, about 4 chunks per worker."""
     groups: dict[tuple, list[EpisodeTask]] = {}
     for task in tasks:
-        groups.setdefault(task.key()[:2] + (task.key()[3],), []).append(task)
+        groups.setdefault(task.group(), []).append(task)
     if chunk_size is None:
         chunk_size = max(1, math.ceil(len(tasks) / (4 * max(workers, 1))))
     out = []
@@ -334,11 +374,11 @@ def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: 
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(tasks), unit="episode", desc=f"{backend} x{workers}", dynamic_ncols=True)
-    by_key: dict[tuple, dict[str, Any]] = {}
+    by_key: dict[EpisodeKey, dict[str, Any]] = {}
     try:
         for rows in source:
             for row in rows:
-                by_key[(row["policy"], row["env_id"], int(row["seed"]), row["config_hash"])] = row
+                by_key[row_key(row)] = row
             if on_chunk is not None:
                 on_chunk(rows)
             if bar is not None:
@@ -360,20 +400,24 @@ def _parse(field_name: str, text: str) -> Any:
         return text == "True"
     if field_name in INT_FIELDS:
         return int(text)
+    if field_name in OPTIONAL_INT_FIELDS:
+        return int(text) if text != "" else None
     return float(text) if text != "" else math.nan
 
 
 def read_rows(path: str | Path) -> list[dict[str, Any]]:
-    """Rows of a per-episode CSV written by :func:`write_rows_atomic` ([] if the file is absent)."""
+    """Rows of a per-episode CSV written by :func:`write_rows_atomic` ([] if the file is absent);
+    a CSV from before a :data:`LEGACY_OPTIONAL_FIELDS` column existed reads it as None."""
     path = Path(path)
     if not path.is_file():
         return []
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
-        missing = set(ROW_FIELDS) - set(reader.fieldnames or [])
+        columns = set(reader.fieldnames or [])
+        missing = set(ROW_FIELDS) - columns - set(LEGACY_OPTIONAL_FIELDS)
         if missing:
             raise ValueError(f"{path} is not a leaderboard CSV: missing columns {sorted(missing)}")
-        return [{k: _parse(k, r[k]) for k in ROW_FIELDS} for r in reader]
+        return [{k: _parse(k, r[k]) if k in columns else None for k in ROW_FIELDS} for r in reader]
 
 
 def write_rows_atomic(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:
@@ -407,33 +451,75 @@ class SuiteResult:
     skipped: dict[tuple[str, str], str] = field(default_factory=dict)
 
 
+def _check_train_seeds(train_seeds: Sequence[int] | None) -> list[int] | None:
+    if train_seeds is None:
+        return None
+    if isinstance(train_seeds, (str, bytes)) or not isinstance(train_seeds, Iterable):
+        raise TypeError(f"train_seeds must be a sequence of integers or None, got {type(train_seeds).__name__}")
+    out = sorted({check_train_seed(t) for t in train_seeds})
+    if not out:
+        raise ValueError("train_seeds must be None (every seed present) or a non-empty sequence of integers >= 0")
+    return out
+
+
+def suite_train_seeds(policy: str, env_id: str, train_seeds: Sequence[int] | None = None) -> list[int | None]:
+    """The training seeds a suite runs for ``policy`` on ``env_id``: ``[None]`` for a policy that is
+    not trained, else the seeds present (:func:`benchmarks.policies.policy_train_seeds`), restricted
+    to ``train_seeds`` when given (possibly [])."""
+    present = policy_train_seeds(policy, env_id)
+    if present is None:
+        return [None]
+    wanted = _check_train_seeds(train_seeds)
+    return [t for t in present if wanted is None or t in wanted]
+
+
 def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, seed: int = 0,
               env_config: dict | None = None, csv_path: str | Path | None = None, backend: str = "local",
               workers: int = 1, progress: bool = True, fresh: bool = False,
-              log: Callable[[str], None] = print) -> SuiteResult:
-    """Run ``policies`` x ``env_ids`` x evaluation seeds, resuming from ``csv_path``.
+              log: Callable[[str], None] = print, train_seeds: Sequence[int] | None = None) -> SuiteResult:
+    """Run ``policies`` x ``env_ids`` x training seeds x evaluation seeds, resuming from ``csv_path``.
 
-    Unavailable policies (:func:`benchmarks.policies.policy_availability`) are skipped with a
-    note through ``log``. Rows already in the CSV are reused unless ``fresh`` (then recomputed);
-    rows of other suites in the same CSV are kept.
+    A trained policy runs every training seed whose checkpoint is present (only those in
+    ``train_seeds`` when given; others ignore ``train_seeds``), each on the same evaluation seeds.
+    Unavailable policies (:func:`benchmarks.policies.policy_availability`, or none of the asked
+    training seeds present) are skipped with a note through ``log``. Rows already in the CSV are
+    reused unless ``fresh`` (then recomputed); rows of other suites in the same CSV are kept,
+    except rows of a trained policy without a training seed (a CSV from before the
+    ``train_seed`` column: which checkpoint they came from is unknown), which are dropped.
     """
     seeds = evaluation_seeds(episodes, seed)
+    wanted = _check_train_seeds(train_seeds)
     skipped: dict[tuple[str, str], str] = {}
     tasks = []
     for name in policies:
         missing = []
         for env_id in env_ids:
             reason = policy_availability(name, env_id)
+            chosen = suite_train_seeds(name, env_id, wanted) if reason is None else []
+            if reason is None and not chosen:
+                reason = (f"no checkpoint with training seed in {wanted} for {env_id}; "
+                          f"training seeds present: {policy_train_seeds(name, env_id)}")
             if reason is not None:
                 skipped[(name, env_id)] = reason
                 missing.append(env_id)
                 continue
-            tasks.extend(EpisodeTask(name, env_id, s, env_config) for s in seeds)
+            if wanted is not None and len(chosen) < len(wanted):
+                log(f"[overtake-bench] {name} on {env_id}: training seeds "
+                    f"{[t for t in wanted if t not in chosen]} not present; running {chosen}")
+            tasks.extend(EpisodeTask(name, env_id, s, env_config, t) for t in chosen for s in seeds)
         if missing:
             log(f"[overtake-bench] skipping {name} on {', '.join(missing)}: {skipped[(name, missing[0])]}"
                 + (" (and likewise for the others)" if len(missing) > 1 else ""))
     existing = [] if csv_path is None else read_rows(csv_path)
-    table = {(r["policy"], r["env_id"], int(r["seed"]), r["config_hash"]): r for r in existing}
+    known = set(list_policies())
+    legacy = [r for r in existing if r["train_seed"] is None and r["policy"] in known
+              and get_policy_spec(r["policy"]).train_seeds is not None]
+    if legacy:
+        log(f"[overtake-bench] dropping {len(legacy)} rows of {', '.join(sorted({r['policy'] for r in legacy}))} "
+            f"from {csv_path}: they have no training seed (written before the train_seed column)")
+    table = {row_key(r): r for r in existing}
+    for row in legacy:
+        del table[row_key(row)]
     todo = list(tasks) if fresh else [t for t in tasks if t.key() not in table]
     cached = len(tasks) - len(todo)
     if cached:
@@ -441,7 +527,7 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
 
     def checkpoint(rows: list[dict[str, Any]]) -> None:
         for row in rows:
-            table[(row["policy"], row["env_id"], int(row["seed"]), row["config_hash"])] = row
+            table[row_key(row)] = row
         if csv_path is not None:
             write_rows_atomic(csv_path, _sorted_rows(table.values()))
 
@@ -452,4 +538,5 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
 
 
 def _sorted_rows(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
-    return sorted(rows, key=lambda r: (r["policy"], r["env_id"], r["config_hash"], int(r["seed"])))
+    return sorted(rows, key=lambda r: (r["policy"], r["env_id"], r["config_hash"],
+                                       -1 if r["train_seed"] is None else int(r["train_seed"]), int(r["seed"])))

@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from overtake_env.features import DecodedObservation
+from planners._config import FromDictMixin, check_number
 
 __all__ = [
     "Finding",
@@ -123,17 +124,9 @@ class Event(_Label):
 
 
 # ----------------------------------------------------------------------------- II-B 1) Situation Assessment
-def _check_number(owner: str, name: str, value: Any, low: float, inclusive: bool) -> None:
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    ok = ok and math.isfinite(value) and (value >= low if inclusive else value > low)
-    if not ok:
-        rng = f"[{low}, inf)" if inclusive else f"({low}, inf)"
-        raise ValueError(f"{owner}.{name} must be a finite number in {rng}, got {value!r}")
-
-
 @dataclass(frozen=True)
-class AssessmentConfig:
-    """Thresholds of the Situation Assessment (SI units)."""
+class AssessmentConfig(FromDictMixin):
+    """Thresholds of the Situation Assessment (SI units); ``from_dict`` rejects unknown keys."""
 
     time_headway: float = 3.0  # [s] desired time gap to the front vehicle
     standstill_distance: float = 5.0  # [m] desired bumper gap at zero speed
@@ -144,16 +137,7 @@ class AssessmentConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _check_number("AssessmentConfig", f.name, getattr(self, f.name), 0.0, f.name != "vehicle_length")
-
-    @classmethod
-    def from_dict(cls, config: dict[str, Any]) -> AssessmentConfig:
-        """Build from a dict; an unknown key raises ``ValueError`` naming it and the allowed keys."""
-        allowed = {f.name for f in fields(cls)}
-        unknown = set(config) - allowed
-        if unknown:
-            raise ValueError(f"unknown AssessmentConfig key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
-        return cls(**config)
+            check_number("AssessmentConfig", f.name, getattr(self, f.name), 0.0, f.name != "vehicle_length")
 
 
 @dataclass(frozen=True)
@@ -233,7 +217,7 @@ def assess(
     config = AssessmentConfig() if config is None else config
     if not isinstance(config, AssessmentConfig):
         raise TypeError(f"config must be an AssessmentConfig, got {type(config).__name__}")
-    _check_number("assess", "lane_width", lane_width, 0.0, False)
+    check_number("assess", "lane_width", lane_width, 0.0, False)
     if isinstance(lanes_count, bool) or not isinstance(lanes_count, (int, np.integer)) or lanes_count < 1:
         raise ValueError(f"lanes_count must be an integer >= 1, got {lanes_count!r}")
     n = _check_observation(decoded_obs)
@@ -361,8 +345,8 @@ def abort_is_safe(
     braking back behind a vehicle in the target lane is the more dangerous option, so the
     overtake continues.
     """
-    _check_number("abort_is_safe", "max_deceleration", max_deceleration, 0.0, False)
-    _check_number("abort_is_safe", "min_gap", min_gap, 0.0, True)
+    check_number("abort_is_safe", "max_deceleration", max_deceleration, 0.0, False)
+    check_number("abort_is_safe", "min_gap", min_gap, 0.0, True)
     gap = np.asarray(gap, dtype=float)
     closing = np.maximum(np.asarray(closing_speed, dtype=float), 0.0)
     if not (np.all(np.isfinite(gap)) and np.all(np.isfinite(closing))):

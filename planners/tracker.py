@@ -39,11 +39,12 @@ of :mod:`overtake_env.features`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from planners._config import FromDictMixin, check_number
 from planners.trajectory import TimedTrajectory
 
 __all__ = [
@@ -60,8 +61,9 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class TrackerConfig:
-    """Gains and bounds of the pure-pursuit + speed feed-forward tracker (SI units)."""
+class TrackerConfig(FromDictMixin):
+    """Gains and bounds of the pure-pursuit + speed feed-forward tracker (SI units); ``from_dict``
+    rejects unknown keys."""
 
     lookahead_gain: float = 0.6  # [s] lookahead distance per unit speed
     lookahead_min: float = 6.0  # [m] lookahead at low speed; > 0 keeps the geometry defined
@@ -78,20 +80,10 @@ class TrackerConfig:
     allow_reverse: bool = False  # False: never brake below standstill within one control period
 
     def __post_init__(self) -> None:
-        def check(name: str, value: Any, low: float, low_inclusive: bool) -> None:
-            ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-            ok = ok and math.isfinite(value) and (value >= low if low_inclusive else value > low)
-            if not ok:
-                rng = f"[{low}, inf)" if low_inclusive else f"({low}, inf)"
-                raise ValueError(f"TrackerConfig.{name} must be a finite number in {rng}, got {value!r}")
-
-        check("lookahead_gain", self.lookahead_gain, 0.0, True)
-        check("lookahead_min", self.lookahead_min, 0.0, False)
-        check("speed_gain", self.speed_gain, 0.0, True)
-        check("station_gain", self.station_gain, 0.0, True)
-        check("vehicle_length", self.vehicle_length, 0.0, False)
-        check("control_period", self.control_period, 0.0, False)
-        check("speed_reference_lead", self.speed_reference_lead, 0.0, True)
+        for name, inclusive in (("lookahead_gain", True), ("lookahead_min", False), ("speed_gain", True),
+                                ("station_gain", True), ("vehicle_length", False), ("control_period", False),
+                                ("speed_reference_lead", True)):
+            check_number("TrackerConfig", name, getattr(self, name), 0.0, inclusive)
         if not isinstance(self.allow_reverse, (bool, np.bool_)):
             raise ValueError(f"TrackerConfig.allow_reverse must be True or False, got {self.allow_reverse!r}")
         for name in ("acceleration_bounds", "steering_bounds"):
@@ -108,15 +100,6 @@ class TrackerConfig:
             raise ValueError(
                 f"TrackerConfig.steering_bounds must lie inside (-pi/2, pi/2), got {self.steering_bounds!r}"
             )
-
-    @classmethod
-    def from_dict(cls, config: dict[str, Any]) -> TrackerConfig:
-        """Build from a dict; an unknown key raises ``ValueError`` naming it and the allowed keys."""
-        allowed = {f.name for f in fields(cls)}
-        unknown = set(config) - allowed
-        if unknown:
-            raise ValueError(f"unknown TrackerConfig key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
-        return cls(**config)
 
 
 @dataclass(frozen=True)

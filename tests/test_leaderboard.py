@@ -33,9 +33,11 @@ def _same_row(a: dict, b: dict) -> bool:
     return True
 
 
-def _synthetic_row(policy: str, env_id: str, seed: int, success: bool, collision: bool, t: float) -> dict:
+def _synthetic_row(policy: str, env_id: str, seed: int, success: bool, collision: bool, t: float,
+                   train_seed: int | None = None) -> dict:
     row = {k: 0.0 for k in R.ROW_FIELDS}
-    row.update(policy=policy, env_id=env_id, seed=seed, config_hash="x", outcome="success" if success else "collision",
+    row.update(policy=policy, env_id=env_id, seed=seed, train_seed=train_seed, config_hash="x",
+               outcome="success" if success else "collision",
                success=success, collision=collision, offroad=False, comfortable=success,
                time_to_complete_s=t if success else math.nan, min_ttc_s=math.inf if success else 0.0,
                steps=10, version="0")
@@ -108,7 +110,7 @@ def test_aggregate_synthetic_rows() -> None:
     text = L.markdown_report(rows, "overtake-bench leaderboard --x", {("ppo", "e"): "no checkpoint"},
                              version="9.9", date="2000-01-01")
     assert "overtake-bench leaderboard --x" in text and "overtake-env 9.9" in text and "2000-01-01" in text
-    assert "| a | e | 10 | 0.70 [0.40, 0.89]" in text
+    assert "| a | e | 10 | - | 0.70 [0.40, 0.89]" in text and "## Training seeds" not in text
     assert "`ppo` on `e`: no checkpoint" in text
 
 
@@ -255,6 +257,9 @@ def test_missing_checkpoint_names_file_and_training_command(tmp_path: Path, monk
     message = str(err.value)
     assert str(tmp_path / "sac-overtake-slowdown-v0-seed0.zip") in message
     assert "python -m benchmarks.train --algo sac --env overtake-slowdown-v0" in message
+    assert P.train_command("ppo", "overtake-v0", 2) == "python -m benchmarks.train --algo ppo --env overtake-v0 --steps 300000 --seed 2"
+    with pytest.raises(ValueError, match="unknown RL algorithm"):
+        P.train_command("a2c", "overtake-v0")
     assert P.policy_availability("sac", "overtake-slowdown-v0") == message
     # The suite skips it with a note instead of failing.
     notes = []
@@ -284,10 +289,143 @@ def test_rl_checkpoint_loads_and_runs(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.setenv("OVERTAKE_MODELS_DIR", str(tmp_path))
     assert P.find_checkpoint("ppo", "overtake-v0").name == "ppo-overtake-v0-seed2.zip"
     row = R.run_episode("ppo", "overtake-v0", 10_000, {"duration": 3.0})
-    assert row["policy"] == "ppo" and row["steps"] >= 1
+    assert row["policy"] == "ppo" and row["steps"] >= 1 and row["train_seed"] is None
+    # A second training seed: both are found, each loads its own file, a suite runs both.
+    (tmp_path / "ppo-overtake-v0-seed10.zip").write_bytes((tmp_path / "ppo-overtake-v0-seed2.zip").read_bytes())
+    assert P.policy_train_seeds("ppo", "overtake-v0") == [2, 10] and P.policy_train_seeds("frenet", "overtake-v0") is None
+    assert P.make_policy("ppo", "overtake-v0", train_seed=10).path.name == "ppo-overtake-v0-seed10.zip"
+    with pytest.raises(P.PolicyUnavailable, match=r"training seed 3: .*present: \[2, 10\].*--steps 300000 --seed 3"):
+        P.make_policy("ppo", "overtake-v0", train_seed=3)
+    tasks = [R.EpisodeTask("ppo", "overtake-v0", 10_000, {"duration": 2.0}, t) for t in (2, 10)]
+    serial = R.run_episodes(tasks, progress=False)
+    assert [r["train_seed"] for r in serial] == [2, 10]
+    assert _same_row(dict(serial[0], train_seed=10), serial[1])  # same weights, same episode
     (tmp_path / "ppo-overtake-v0-seed2.json").write_text(json.dumps({"env_id": "overtake-dense-v0"}))
     with pytest.raises(ValueError, match="env_id"):
         P.make_policy("ppo", "overtake-v0")
+
+
+# --------------------------------------------------------------------------- training seeds
+
+class _SeededAgent:
+    """A stand-in for one training seed's checkpoint: reports its seed as ``fallbacks`` (so every
+    row shows which agent played it) and brakes harder the higher the seed (different outcomes)."""
+
+    def __init__(self, train_seed: int) -> None:
+        self.train_seed = train_seed
+        self.last_info = {"fallbacks": float(train_seed)}
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001
+        return np.array([-1.0 * self.train_seed, 0.0]), state
+
+
+@pytest.fixture
+def fake_trained_policy():
+    """Registers ``fake-rl-test`` with training seeds {0, 1, 2} (a mutable list) and counts builds."""
+    present = [0, 1, 2]
+    built: list[int | None] = []
+
+    def factory(env_id: str, env_config: dict, train_seed: int | None = None) -> _SeededAgent:
+        seed = present[0] if train_seed is None else train_seed
+        if seed not in present:
+            raise P.PolicyUnavailable(f"no seed {seed}")
+        built.append(train_seed)
+        return _SeededAgent(seed)
+
+    P.register_policy("fake-rl-test", factory, description="seeded stand-in", kind="rl", overwrite=True,
+                      train_seeds=lambda env_id: list(present))
+    try:
+        yield present, built
+    finally:
+        P._REGISTRY.pop("fake-rl-test")
+
+
+def test_trained_rows_pool_every_training_seed(tmp_path: Path, fake_trained_policy, monkeypatch) -> None:
+    present, built = fake_trained_policy
+    played = []
+    real_play = R._play
+
+    def counting(env, policy, seed):  # noqa: ANN001
+        played.append((getattr(policy, "train_seed", -1), seed))  # -1: the baseline
+        return real_play(env, policy, seed)
+
+    monkeypatch.setattr(R, "_play", counting)
+    path = tmp_path / "lb.csv"
+    config = {"duration": 2.0}
+    run = dict(env_config=config, csv_path=path, progress=False, log=lambda m: None)
+    first = R.run_suite(["fake-rl-test", "constant-speed"], ["overtake-v0"], 2, **run)
+    # Every training seed plays the same evaluation seeds; the baseline has no training seed.
+    assert sorted(played) == [(t, s) for t in (-1, 0, 1, 2) for s in (10_000, 10_001)]
+    assert sorted(built) == [0, 1, 2]
+    rl = [r for r in first.rows if r["policy"] == "fake-rl-test"]
+    assert [(r["train_seed"], r["seed"]) for r in rl] == [(t, s) for t in (0, 1, 2) for s in (10_000, 10_001)]
+    assert all(r["fallbacks"] == r["train_seed"] for r in rl), "a row was played by another seed's agent"
+    assert all(r["train_seed"] is None for r in first.rows if r["policy"] == "constant-speed")
+    with path.open() as fh:
+        header = next(csv.reader(fh))
+        body = list(csv.DictReader(path.open()))
+    assert "train_seed" in header and {r["train_seed"] for r in body if r["policy"] == "constant-speed"} == {""}
+    # The row pools all seed x episode results.
+    agg = L.aggregate(first.rows)
+    e = agg[("fake-rl-test", "overtake-v0")]
+    assert e["episodes"].n == 6 and e["train_seeds"].n == 3 and agg[("constant-speed", "overtake-v0")]["train_seeds"].n == 0
+    assert e["fallbacks"].value == pytest.approx(1.0)  # mean of 0, 0, 1, 1, 2, 2
+    assert e["success"].value == pytest.approx(sum(r["success"] for r in rl) / 6)
+    per_seed = L.aggregate(first.rows, by_train_seed=True)
+    assert {k for k in per_seed if k[0] == "fake-rl-test"} == {("fake-rl-test", "overtake-v0", t) for t in (0, 1, 2)}
+    assert per_seed[("fake-rl-test", "overtake-v0", 2)]["fallbacks"].value == 2.0
+    md = L.markdown_report(first.rows, "cmd", version="0", date="d")
+    assert "| fake-rl-test | overtake-v0 | 6 | 3 | " in md and "| constant-speed | overtake-v0 | 2 | - | " in md
+    assert "## Training seeds" in md and "| fake-rl-test | overtake-v0 | 1 | 2 | " in md and "(!) `" not in md
+
+    # Resume: the cache key has the training seed; a new checkpoint runs only its own episodes.
+    played.clear()
+    again = R.run_suite(["fake-rl-test", "constant-speed"], ["overtake-v0"], 2, **run)
+    assert played == [] and again.cached == 8 and all(_same_row(a, b) for a, b in zip(first.rows, again.rows))
+    present.append(5)
+    fourth = R.run_suite(["fake-rl-test"], ["overtake-v0"], 2, **run)
+    assert sorted(played) == [(5, 10_000), (5, 10_001)] and fourth.computed == 2 and fourth.cached == 6
+    assert len(R.read_rows(path)) == 10
+
+    # --train-seeds restricts; one seed is flagged in the report with the command to train more.
+    played.clear()
+    notes: list[str] = []
+    only = R.run_suite(["fake-rl-test", "constant-speed"], ["overtake-v0"], 2, train_seeds=[1, 7], **dict(run, log=notes.append))
+    assert played == [] and {r["train_seed"] for r in only.rows if r["policy"] == "fake-rl-test"} == {1}
+    assert any("[7] not present" in n for n in notes)
+    md = L.markdown_report(only.rows, "cmd", version="0", date="d")
+    assert "| fake-rl-test | overtake-v0 | 2 | 1 (!) | " in md
+    assert "- (!) `fake-rl-test` on `overtake-v0`: 1 training seed (1), fewer than 3" in md
+    none = R.run_suite(["fake-rl-test"], ["overtake-v0"], 2, train_seeds=[9], **run)
+    assert none.rows == [] and "training seeds present: [0, 1, 2, 5]" in none.skipped[("fake-rl-test", "overtake-v0")]
+    for bad in ([-1], [True], []):
+        with pytest.raises(ValueError, match="train_seed"):
+            R.run_suite(["fake-rl-test"], ["overtake-v0"], 1, train_seeds=bad, progress=False, log=lambda m: None)
+    with pytest.raises(ValueError, match="no training seeds"):
+        P.make_policy("constant-speed", "overtake-v0", train_seed=0)
+    with pytest.raises(ValueError, match="train_seed"):
+        R.EpisodeTask("fake-rl-test", "overtake-v0", 10_000, train_seed=-2)
+
+
+def test_legacy_csv_without_train_seed(tmp_path: Path, fake_trained_policy) -> None:
+    # A CSV written before the train_seed column: baseline rows are reused, trained rows (which
+    # checkpoint played them is unknown) are dropped and recomputed per training seed.
+    rows = [_synthetic_row("constant-speed", "overtake-v0", 10_000, False, True, 0.0),
+            _synthetic_row("fake-rl-test", "overtake-v0", 10_000, True, False, 1.0)]
+    rows[0]["config_hash"] = R.config_hash(P.policy_env_config("constant-speed"))
+    path = tmp_path / "old.csv"
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=[f for f in R.ROW_FIELDS if f != "train_seed"], extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    assert [r["train_seed"] for r in R.read_rows(path)] == [None, None]
+    notes: list[str] = []
+    result = R.run_suite(["constant-speed", "fake-rl-test"], ["overtake-v0"], 1, csv_path=path, progress=False,
+                         log=notes.append)
+    assert result.cached == 1 and result.computed == 3
+    assert any("dropping 1 rows of fake-rl-test" in n for n in notes)
+    assert sorted((r["policy"], r["train_seed"] if r["train_seed"] is not None else -1) for r in R.read_rows(path)) == [
+        ("constant-speed", -1), ("fake-rl-test", 0), ("fake-rl-test", 1), ("fake-rl-test", 2)]
 
 
 # --------------------------------------------------------------------------- CLI
@@ -352,3 +490,9 @@ def test_cli_rejects_unknown_names() -> None:
         main(["leaderboard", "--envs", "highway-v0", "--episodes", "1"])
     with pytest.raises(SystemExit):
         main(["leaderboard", "--episodes", "0"])
+    with pytest.raises(SystemExit):
+        main(["leaderboard", "--train-seeds", "0,x"])
+    from benchmarks.cli import build_parser
+
+    assert build_parser().parse_args(["leaderboard", "--train-seeds", "2,0,2"]).train_seeds == [0, 2]
+    assert build_parser().parse_args(["ci"]).train_seeds is None

@@ -15,13 +15,13 @@ from gymnasium import spaces
 
 import overtake_env  # noqa: F401  (registers the ids)
 from benchmarks import learning_curves, train
-from benchmarks.policies import RL_ALGORITHMS, load_rl_policy
+from benchmarks.policies import RL_ALGORITHMS, find_checkpoints, load_rl_policy, train_command
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "results" / "models"
 CHECKPOINT_RE = re.compile(r"(?P<algo>ppo|sac|dqn)-(?P<env_id>.+)-seed(?P<seed>\d+)\.zip")
 CHECKPOINTS = sorted(p for p in MODELS_DIR.glob("*.zip") if CHECKPOINT_RE.fullmatch(p.name)) if MODELS_DIR.is_dir() else []
 NO_CHECKPOINT_REASON = (f"no SB3 checkpoint <algo>-<env_id>-seed<k>.zip under {MODELS_DIR} yet; "
-                        "train one with `python -m benchmarks.train --algo ppo --env overtake-v0 --seed 0`")
+                        f"train one with `{train_command('ppo', 'overtake-v0')}`")
 
 
 @pytest.fixture(autouse=True)
@@ -73,6 +73,20 @@ def test_training_seeds_are_disjoint_from_evaluation_seeds():
         train.training_seeds(0, 0)
     with pytest.raises(ValueError, match="evaluation seeds"):
         train.evaluate(None, "overtake-v0", {}, episodes=1, seed_base=0)
+
+
+def test_train_command_matches_train_cli_and_shipped_budgets():
+    """The suggested training command reproduces each shipped checkpoint's budget (PPO: 300k steps,
+    rounded up by SB3 to whole 2048-step rollouts)."""
+    assert "--steps 300000" in train_command("ppo", "overtake-v0")
+    for path in CHECKPOINTS:
+        m = CHECKPOINT_RE.fullmatch(path.name)
+        meta = json.loads(path.with_suffix(".json").read_text())
+        command = train_command(m["algo"], m["env_id"], int(m["seed"])).split()
+        steps = int(command[command.index("--steps") + 1])
+        assert steps <= meta["steps"] < steps + 2048, f"{path.name}: trained {meta['steps']} steps, command says {steps}"
+    with pytest.raises(ValueError, match="train_seed"):
+        train_command("ppo", "overtake-v0", -1)
 
 
 def test_env_config_matches_the_harness_registry():
@@ -193,11 +207,9 @@ def test_checkpoint_loads_and_predicts_valid_actions(path):
     assert meta["algo"] == algo and meta["env_id"] == env_id and meta["seed"] == int(m["seed"])
     assert meta["env_config"] == RL_ALGORITHMS[algo][1], "the harness runs this algo with another action config"
     assert path.stat().st_size < 5e6, "checkpoints must stay small"
-    policy = load_rl_policy(algo, env_id, meta["env_config"], directory=path.parent)
-    if policy.path != path:  # the loader takes the lowest seed; load this one directly
-        import stable_baselines3
-
-        policy.model = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(path), device="cpu")
+    assert find_checkpoints(algo, env_id, path.parent)[int(m["seed"])] == path
+    policy = load_rl_policy(algo, env_id, meta["env_config"], directory=path.parent, train_seed=int(m["seed"]))
+    assert policy.path == path
     env = gym.make(env_id, config=meta["env_config"])
     assert policy.model.observation_space == env.observation_space
     assert policy.model.action_space == env.action_space

@@ -300,5 +300,9 @@ def test_config_validation(kwargs: dict, key: str) -> None:
 
 def test_config_from_dict() -> None:
     assert TrackerConfig.from_dict({"speed_gain": 2.0}).speed_gain == 2.0
-    with pytest.raises(ValueError, match="lookahed_gain"):
+    with pytest.raises(ValueError, match=r"unknown TrackerConfig key\(s\) \['lookahed_gain'\]; allowed: \['acc"):
         TrackerConfig.from_dict({"lookahed_gain": 1.0})
+    with pytest.raises(ValueError, match="TrackerConfig.speed_gain must be a finite number"):
+        TrackerConfig.from_dict({"speed_gain": -1.0})
+    with pytest.raises(TypeError, match="needs a dict"):
+        TrackerConfig.from_dict([("speed_gain", 2.0)])  # type: ignore[arg-type]
