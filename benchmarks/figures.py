@@ -26,7 +26,7 @@ harness wires :func:`main`) writes, on the fixed explicit scenarios below (ego 1
 * ``figures.json``: every number quoted in the figures (scale factors, collision time, continuity
   jumps, outcomes), with the command that produced it.
 
-The planner is ``planners.selector.make_paper_planner`` (the SVM-selector planner) when its model
+The planner is ``planners.PaperPlanner`` (the SVM-selector planner) when its model
 ``planners/data/svm_selector.joblib`` is installed and loads, else ``planners.PaperPlanner``
 searching all N candidates; ``figures.json`` and the Fig. 1 title say which. PNGs are written with
 a fixed DPI and without the Software tag and the MP4s with bit-exact encoder flags, so a rerun of
@@ -167,30 +167,30 @@ class EpisodeRecord:
 
 
 PlannerFactory = Callable[[Any], Any]
-"""env -> planner (``PaperPlanner`` or the SVM-selector ``SvmPaperPlanner``)."""
+"""env -> planner (``PaperPlanner`` with its SVM selector, or ``HeuristicPerturbationPlanner``)."""
 
 
 def plain_planner(env: Any) -> Any:
     """The paper's pipeline searching all N candidates (no learned selector)."""
-    from planners import PaperPlanner
+    from planners import HeuristicPerturbationPlanner
 
-    return PaperPlanner(env)
+    return HeuristicPerturbationPlanner(env)
 
 
 def resolve_planner(use_selector: bool = True, model_path: Path = SELECTOR_PATH) -> tuple[PlannerFactory, str]:
     """The planner the figures use and a note saying which: the SVM-selector planner of section
-    III-B/C (``planners.selector.make_paper_planner``) when its model is installed, else
+    III-B/C (``planners.PaperPlanner``) when its model is installed, else
     :func:`plain_planner`."""
     if not use_selector:
         return plain_planner, "selector disabled: all N candidates searched"
     if not Path(model_path).is_file():
         return plain_planner, f"no selector model at planners/data/{Path(model_path).name}: all N candidates searched"
     try:
-        from planners.selector import make_paper_planner
+        from planners import PaperPlanner
 
         def factory(env: Any) -> Any:
-            """SvmPaperPlanner with the shipped model (sections III-B/C)."""
-            return make_paper_planner(env, model_path=model_path)
+            """PaperPlanner with the SVM selector model (sections III-B/C)."""
+            return PaperPlanner(env, model_path=model_path)
 
         factory(None)  # load once here so a broken or mismatched model is reported, not raised mid-figure
     except (ImportError, OSError, ValueError, KeyError, TypeError) as exc:

@@ -83,7 +83,7 @@ def _scene(env_id: str = "overtake-v0", seed: int = 3):
 
 def bench_velocity_obstacle(repeats: int = 200) -> list[dict]:
     """The VO stage (eqs. 2-5) over the whole family: nominal timing, predictions, intervals, s_res."""
-    from planners import PlannerConfig, PaperPlanner
+    from planners import HeuristicPerturbationPlanner, PlannerConfig
     from planners.policy import candidate_scales
     from planners.primitives import PrimitiveConfig, candidate_family
 
@@ -91,7 +91,7 @@ def bench_velocity_obstacle(repeats: int = 200) -> list[dict]:
     rows = []
     for n, (P, Q) in FAMILY_SIZES.items():
         cfg = PlannerConfig(primitives=PrimitiveConfig(P=P, Q=Q))
-        planner = PaperPlanner(env, config=cfg)
+        planner = HeuristicPerturbationPlanner(env, config=cfg)
         d = planner.layout.decode(obs)
         ego = planner._ego_state(d)
         pos, vel = planner._traffic(d)
@@ -103,7 +103,7 @@ def bench_velocity_obstacle(repeats: int = 200) -> list[dict]:
 
 def bench_replan(repeats: int = 200) -> list[dict]:
     """One whole planning cycle at a replan step: behaviour layer, candidates, VO, time scaling, tracking."""
-    from planners import HeuristicPerturbationPlanner, PlannerConfig, make_paper_planner
+    from planners import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
     from planners.primitives import PrimitiveConfig
 
     env, obs = _scene()
@@ -116,7 +116,7 @@ def bench_replan(repeats: int = 200) -> list[dict]:
     for n, (P, Q) in FAMILY_SIZES.items():
         planner = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=PrimitiveConfig(P=P, Q=Q)))
         rows.append(_stats("full_replan", f"heuristic N = {n}", lambda: cycle(planner), repeats))
-    paper = make_paper_planner(env)
+    paper = PaperPlanner(env)
     rows.append(_stats("full_replan", "paper (SVM selector, N = 81)", lambda: cycle(paper), repeats))
     return rows
 

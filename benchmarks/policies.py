@@ -263,9 +263,9 @@ def _planner_factory(cls_name: str) -> Callable[[str, dict], Any]:
 register_policy("heuristic", _planner_factory("HeuristicPerturbationPlanner"), kind="planner",
                 description="paper's pipeline, heuristic perturbation search (Table I baseline)",
                 availability=_planner_availability("HeuristicPerturbationPlanner"))
-register_policy("paper", _planner_factory("SvmPaperPlanner"), kind="planner",
+register_policy("paper", _planner_factory("PaperPlanner"), kind="planner",
                 description="paper's planner: RCS + SVM-reduced Bezier primitives + VO + SCP time scaling",
-                availability=_planner_availability("SvmPaperPlanner"))
+                availability=_planner_availability("PaperPlanner"))
 
 
 # --------------------------------------------------------------------------- SB3 agents

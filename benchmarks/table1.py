@@ -5,7 +5,7 @@ against the SVM-reduced search (sections III-B, III-C), plus outcome agreement.
 
 Planners: ``HeuristicPerturbationPlanner`` with ``PrimitiveConfig(P, Q)`` = (4, 5), (5, 8),
 (6, 10), (8, 10), i.e. N = 21, 41, 61, 81 candidates counting lane keeping, and the SVM planner
-(:func:`planners.selector.make_paper_planner`, N = 81 family, the predicted class of m searched,
+(:class:`planners.PaperPlanner`, N = 81 family, the predicted class of m searched,
 widened when nothing is feasible). Episode ``i`` is variant ``ENV_IDS[i % 4]`` with seed
 ``EVAL_SEED_BASE + seed + i`` (>= 10 000: never a training scenario of the selector, whose data
 seeds are < 10 000). Each episode is run by every planner back to back in one process, in an
@@ -102,10 +102,10 @@ OUTCOME_PLANNERS = ("heuristic-81", "svm")
 
 def make_planners(env: Any, model_path: str | None = None) -> list[tuple[str, int, str, Any]]:
     """(name, N, search, planner) of every Table I row for ``env``: each planner in both searches."""
-    from planners import HeuristicPerturbationPlanner
+    from planners import HeuristicPerturbationPlanner, PaperPlanner
     from planners.policy import PlannerConfig
     from planners.primitives import PrimitiveConfig
-    from planners.selector import SvmPaperPlanner, SvmPrimitiveSelector
+    from planners.selector import SvmPrimitiveSelector
 
     selector = SvmPrimitiveSelector.load(model_path)
     rows = []
@@ -114,7 +114,7 @@ def make_planners(env: Any, model_path: str | None = None) -> list[tuple[str, in
         for p, q in HEURISTIC_GRIDS:
             config = PlannerConfig(primitives=PrimitiveConfig(P=p, Q=q), time_scale_all=every)
             rows.append((f"heuristic-{p * q + 1}", p * q + 1, search, _timed(HeuristicPerturbationPlanner)(env, config=config)))
-        svm = _timed(SvmPaperPlanner)(env, config=PlannerConfig(time_scale_all=every), selector=selector)
+        svm = _timed(PaperPlanner)(env, config=PlannerConfig(time_scale_all=every), selector=selector)
         rows.append(("svm", svm.config.primitives.n_family, search, svm))
     return rows
 

@@ -244,12 +244,18 @@ class PaperPlanner:
 
     ``PaperPlanner()`` plans for the default ``overtake-v0`` config; ``PaperPlanner(env)`` reads
     the road geometry, control frequency, action bounds and perception noise from the env's
-    public ``config``. ``selector`` restricts the searched candidates (section III-B/C); without
-    one every candidate is searched (:class:`HeuristicPerturbationPlanner`). ``predict`` has the
-    SB3 shape and never raises inside an episode.
+    public ``config``. ``selector`` restricts the searched candidates (section III-B/C): by
+    default (``"svm"``) the shipped SVM-RBF model (``model_path`` for another one), which searches
+    the predicted class of m candidates and widens to the neighbouring classes, then all N, while
+    nothing is feasible (each step counted in ``widenings``); any other
+    :class:`planners.selector.SvmPrimitiveSelector` widens the same way; a plain callable
+    (:data:`Selector`) restricts without widening; ``None`` searches every candidate
+    (:class:`HeuristicPerturbationPlanner`). ``predict`` has the SB3 shape and never raises
+    inside an episode.
     """
 
-    def __init__(self, env: Any = None, config: PlannerConfig | None = None, selector: Selector | None = None) -> None:
+    def __init__(self, env: Any = None, config: PlannerConfig | None = None, selector: Selector | str | None = "svm",
+                 model_path: Any = None) -> None:
         from overtake_env.env import OvertakeEnv  # public config only; no simulator state is read
 
         env_config = OvertakeEnv.default_config() if env is None else dict(getattr(env, "unwrapped", env).config)
@@ -270,10 +276,32 @@ class PaperPlanner:
                           acceleration_bounds=tuple(env_config["acceleration_range"]),
                           steering_bounds=tuple(env_config["steering_range"]))
         self.tracker_config = tracker
-        self.selector = selector
+        self.selector = self._make_selector(selector, model_path)
         self._u_out = np.linspace(0.0, 1.0, self.config.trajectory_samples)
         self.broker = DecisionBroker()
         self.reset()
+
+    def _make_selector(self, selector: Selector | str | None, model_path: Any) -> Selector | None:
+        """The search restriction of III-B/C: ``"svm"`` loads the (shipped) model checked against this planner."""
+        from planners.selector import SvmPrimitiveSelector  # selector.py builds on this module
+
+        if isinstance(selector, str):
+            if selector != "svm":
+                raise ValueError(f"selector must be 'svm', a selector callable or None, got {selector!r}")
+            try:
+                selector = SvmPrimitiveSelector.load(model_path, primitives=self.config.primitives,
+                                                     observed_vehicles=self.layout.n, max_distance=self.layout.max_distance)
+            except ValueError as exc:
+                raise ValueError(f"{exc} (selector=None searches all N candidates)") from exc
+        elif model_path is not None:
+            raise ValueError("model_path is only used with selector='svm'")
+        if selector is not None and not callable(selector):
+            raise TypeError(f"selector must be callable (features, family) -> indices, got {type(selector).__name__}")
+        if isinstance(selector, SvmPrimitiveSelector) and (selector.layout.P, selector.layout.Q) != (
+                self.config.primitives.P, self.config.primitives.Q):
+            raise ValueError(f"selector layout P x Q = {selector.layout.P} x {selector.layout.Q} does not match the "
+                             f"planner's {self.config.primitives.P} x {self.config.primitives.Q} (selector=None searches all)")
+        return selector
 
     # ------------------------------------------------------------------ episode state
     def reset(self) -> None:
@@ -399,15 +427,55 @@ class PaperPlanner:
         obs = np.asarray(observation, dtype=np.float64)
         d = self.layout.decode(obs)
         lane = assess(d, LANE_WIDTH, self.lanes_count, self.config.assessment).ego_lane
-        scaler, count = self.scaler, self.time_scalings
+        saved = self.scaler, self.time_scalings, self.widenings, dict(self.last_info)
         self.scaler = TimeScaler(self.config.time_scaling, self.config.limits)
         try:
             return self._evaluate_situation(d, obs, lane, running_overtake=False)
         finally:
-            self.scaler, self.time_scalings = scaler, count
+            self.scaler, self.time_scalings, self.widenings, self.last_info = saved
 
     def _evaluate_situation(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
                             running_overtake: bool, pass_lane: int | None = None) -> CandidateEvaluation:
+        """The search of one replan (III-B to III-E): the selector's subset, widened (a widening
+        selector: neighbouring classes, then all N, each step counted) while nothing is feasible
+        and the decision depends on it."""
+        selector = self.selector
+        if not hasattr(selector, "widen_to"):
+            return self._evaluate_sides(d, obs, home_lane, running_overtake, pass_lane)
+        selector.begin()
+        ev = self._evaluate_sides(d, obs, home_lane, running_overtake, pass_lane)
+        while (not ev.feasible and selector.level + 1 < selector.levels
+               and self._widening_can_help(ev, d) and self._overtake_wanted(ev, d, running_overtake)):
+            selector.widen_to(selector.level + 1)
+            self.widenings += 1
+            ev = self._evaluate_sides(d, obs, home_lane, running_overtake, pass_lane)
+        self.last_info["selector_label"] = selector.label
+        self.last_info["selector_level"] = selector.level
+        return ev
+
+    def _widening_can_help(self, ev: CandidateEvaluation, d: DecodedObservation) -> bool:
+        """False when there is no vehicle to pass, or it is not slower than the cruise speed: the
+        planner then rejects every overtaking candidate or keeps its lane whatever the subset
+        (:meth:`_pass_length`, :meth:`_replan`)."""
+        if ev.front is None:
+            return False
+        v_front = float(np.asarray(d.velocity)[np.asarray(d.present)][ev.front])
+        return self.config.desired_speed - v_front >= 0.5
+
+    def _overtake_wanted(self, ev: CandidateEvaluation, d: DecodedObservation, running_overtake: bool) -> bool:
+        """Whether this cycle's decision depends on overtake feasibility (Fig. 3): the Behaviour
+        Specialist recommends OVERTAKE only with a same-direction front vehicle detected, and a
+        running overtake needs a candidate until the overtaken vehicle is passed. Otherwise the
+        plan is lane keeping whatever the subset, so widening would be wasted work."""
+        if self.broker.state is BrokerState.STOP:
+            return False
+        if running_overtake:
+            x_front = float(np.asarray(d.rel_position)[np.asarray(d.present)][ev.front, 0])
+            return x_front >= -(VEHICLE_LENGTH + self.config.pass_margin)
+        return bool(ev.assessment.front_detected and not ev.assessment.front_oncoming)
+
+    def _evaluate_sides(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
+                        running_overtake: bool, pass_lane: int | None = None) -> CandidateEvaluation:
         """Evaluate the candidates towards ``pass_lane`` (or each adjacent lane, left first) and keep the best side."""
         lanes = [pass_lane] if pass_lane is not None else [
             lane for lane in (home_lane - 1, home_lane + 1) if 0 <= lane < self.lanes_count]

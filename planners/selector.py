@@ -46,8 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from planners.behaviour import BrokerState
-from planners.policy import VEHICLE_LENGTH, CandidateEvaluation, PaperPlanner, PlannerConfig
+from planners.policy import PaperPlanner, PlannerConfig
 from planners.primitives import OVERTAKE, CandidateSet, PrimitiveConfig, class_members, n_classes
 
 __all__ = [
@@ -406,8 +405,7 @@ class SvmPrimitiveSelector:
     current widening level: ``widen_to(0)`` = the predicted class, ``1`` = with its neighbouring
     classes, ``2`` = all N (:meth:`ClassLayout.tiers`). ``levels`` is how many levels this
     replan's prediction has (1 for a predicted ``none``: the best-ranked overtaking class, never
-    widened). Used without :class:`SvmPaperPlanner` (a plain ``PaperPlanner(selector=...)``), it
-    searches the predicted class only.
+    widened). :class:`planners.policy.PaperPlanner` drives the widening.
     """
 
     def __init__(self, model: RbfSvm, layout: ClassLayout, feature_set: str = "paper",
@@ -534,7 +532,9 @@ class SvmPrimitiveSelector:
 
 
 class SvmPaperPlanner(PaperPlanner):
-    """:class:`PaperPlanner` searching the SVM-predicted class, widening while nothing is feasible (III-B/C).
+    """:class:`PaperPlanner` with an :class:`SvmPrimitiveSelector` (the shipped one when ``selector``
+    is None): the predicted class is searched and widened while nothing is feasible (III-B/C).
+    Kept for code written against it; ``PaperPlanner(env)`` is the same planner.
 
     ``widenings`` counts every widening step of the episode (``last_info["widenings"]``);
     ``last_info["selector_label"]`` / ``["selector_level"]`` describe the last replan.
@@ -542,59 +542,10 @@ class SvmPaperPlanner(PaperPlanner):
 
     def __init__(self, env: Any = None, config: PlannerConfig | None = None,
                  selector: SvmPrimitiveSelector | None = None, model_path: str | Path | None = None) -> None:
-        super().__init__(env, config=config, selector=None)
-        if selector is None:
-            selector = SvmPrimitiveSelector.load(model_path, primitives=self.config.primitives,
-                                                 observed_vehicles=self.layout.n, max_distance=self.layout.max_distance)
-        if not isinstance(selector, SvmPrimitiveSelector):
+        if selector is not None and not isinstance(selector, SvmPrimitiveSelector):
             raise TypeError(f"selector must be an SvmPrimitiveSelector, got {type(selector).__name__}")
-        if (selector.layout.P, selector.layout.Q) != (self.config.primitives.P, self.config.primitives.Q):
-            raise ValueError(f"selector layout P x Q = {selector.layout.P} x {selector.layout.Q} does not match "
-                             f"the planner's {self.config.primitives.P} x {self.config.primitives.Q}")
-        self.selector = selector
-
-    def _evaluate_situation(self, d: Any, obs: np.ndarray, home_lane: int, running_overtake: bool,
-                            *args: Any, **kwargs: Any) -> CandidateEvaluation:
-        selector: SvmPrimitiveSelector = self.selector
-        selector.begin()
-        ev = super()._evaluate_situation(d, obs, home_lane, running_overtake, *args, **kwargs)
-        while (not ev.feasible and selector.level + 1 < selector.levels
-               and self._widening_can_help(ev, d) and self._overtake_wanted(ev, d, running_overtake)):
-            selector.widen_to(selector.level + 1)
-            self.widenings += 1
-            ev = super()._evaluate_situation(d, obs, home_lane, running_overtake, *args, **kwargs)
-        self.last_info["selector_label"] = selector.label
-        self.last_info["selector_level"] = selector.level
-        return ev
-
-    def _widening_can_help(self, ev: CandidateEvaluation, d: Any) -> bool:
-        """False when there is no vehicle to pass, or it is not slower than the cruise speed: the
-        planner then rejects every overtaking candidate or keeps its lane whatever the subset
-        (``PaperPlanner._pass_length`` / ``_replan``)."""
-        if ev.front is None:
-            return False
-        v_front = float(np.asarray(d.velocity)[np.asarray(d.present)][ev.front])
-        return self.config.desired_speed - v_front >= 0.5
-
-    def _overtake_wanted(self, ev: CandidateEvaluation, d: Any, running_overtake: bool) -> bool:
-        """Whether this cycle's decision depends on overtake feasibility (Fig. 3): the Behaviour
-        Specialist recommends OVERTAKE only with a same-direction front vehicle detected, and a
-        running overtake needs a candidate until the overtaken vehicle is passed. Otherwise the
-        plan is lane keeping whatever the subset, so widening would be wasted VO work."""
-        if self.broker.state is BrokerState.STOP:
-            return False
-        if running_overtake:
-            x_front = float(np.asarray(d.rel_position)[np.asarray(d.present)][ev.front, 0])
-            return x_front >= -(VEHICLE_LENGTH + self.config.pass_margin)
-        return bool(ev.assessment.front_detected and not ev.assessment.front_oncoming)
-
-    def evaluate_candidates(self, observation: np.ndarray) -> CandidateEvaluation:
-        """As :meth:`PaperPlanner.evaluate_candidates` (with widening), without touching the episode counters."""
-        widenings, info = self.widenings, dict(self.last_info)
-        try:
-            return super().evaluate_candidates(observation)
-        finally:
-            self.widenings, self.last_info = widenings, info
+        super().__init__(env, config=config, selector="svm" if selector is None else selector,
+                         model_path=model_path if selector is None else None)
 
 
 def make_paper_planner(env: Any = None, model_path: str | Path | None = None,

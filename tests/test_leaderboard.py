@@ -272,8 +272,8 @@ def test_planner_import_failure_is_reported(monkeypatch: pytest.MonkeyPatch) -> 
     monkeypatch.setitem(sys.modules, "planners", None)
     monkeypatch.setitem(sys.modules, "planners.policy", None)
     reason = P.policy_availability("paper", "overtake-v0")
-    assert reason is not None and "cannot import SvmPaperPlanner" in reason
-    with pytest.raises(P.PolicyUnavailable, match="from planners import SvmPaperPlanner"):
+    assert reason is not None and "cannot import PaperPlanner" in reason
+    with pytest.raises(P.PolicyUnavailable, match="from planners import PaperPlanner"):
         P.make_policy("paper", "overtake-v0")
 
 

@@ -325,3 +325,23 @@ def test_a_wrong_none_prediction_never_widens_and_stays_safe(monkeypatch):
     info = _episode(env, planner, CLEAR)
     assert not info["crashed"] and not info["is_success"] and planner.widenings == 0
     assert info["front_distance"] > 1.0
+
+
+def test_paper_planner_loads_the_shipped_selector_by_default():
+    from planners import PaperPlanner
+
+    env = gym.make("overtake-v0")
+    planner = PaperPlanner(env)
+    assert isinstance(planner.selector, SvmPrimitiveSelector)
+    obs, _ = env.reset(seed=10_003)
+    planner.predict(obs)
+    assert 1 < len(planner.plan.searched) < 81 and "selector_label" in planner.last_info
+    assert PaperPlanner(env, selector=None).selector is None
+    with pytest.raises(ValueError, match="selector=None"):
+        PaperPlanner(env, config=PlannerConfig(primitives=PrimitiveConfig(P=4, Q=5)))
+    with pytest.raises(ValueError, match="not match"):
+        PaperPlanner(env, config=PlannerConfig(primitives=PrimitiveConfig(P=4, Q=5)), selector=SvmPrimitiveSelector.load())
+    with pytest.raises(TypeError, match="callable"):
+        PaperPlanner(env, selector=3)
+    with pytest.raises(ValueError, match="'svm'"):
+        PaperPlanner(env, selector="knn")
