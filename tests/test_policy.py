@@ -219,6 +219,7 @@ def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch)
     ranked = ranked[preference_order(ev.s_res[ranked])]
     assert len(ranked) > 2 and ev.best_overtake == ranked[0] and (ev.time_feasible[ranked] == 1).all()
     assert set(ev.profiles) == set(ranked.tolist())
+    assert planner.time_scalings == 0 and planner.widenings == 0  # evaluate_candidates has no side effects
     original = PaperPlanner._profile
 
     def failing(self, family, j, *args):
