@@ -576,14 +576,34 @@ class PaperPlanner:
         return int(indices[best]) if best is not None else 0
 
     def _overtaken_vehicle(self, pos: np.ndarray, vel: np.ndarray, home_y: float, include_alongside: bool) -> int | None:
-        """Index of the vehicle to pass: nearest same-direction vehicle in the home lane ahead (or alongside while overtaking)."""
+        """Index of the vehicle to pass: the nearest same-direction vehicle in the home lane ahead
+        (or alongside while overtaking), extended along the platoon it leads (:meth:`_platoon_end`)."""
         if len(pos) == 0:
             return None
         lo = -(VEHICLE_LENGTH + 15.0) if include_alongside else 0.0
-        ok = (np.abs(pos[:, 1] - home_y) < LANE_WIDTH / 2) & (pos[:, 0] > lo) & (vel[:, 0] >= 0.0)
+        in_lane = (np.abs(pos[:, 1] - home_y) < LANE_WIDTH / 2) & (vel[:, 0] >= 0.0)
+        ok = in_lane & (pos[:, 0] > lo)
         if not ok.any():
             return None
-        return int(np.argmin(np.where(ok, pos[:, 0], np.inf)))
+        return self._platoon_end(int(np.argmin(np.where(ok, pos[:, 0], np.inf))), pos, vel, in_lane)
+
+    def _platoon_end(self, first: int, pos: np.ndarray, vel: np.ndarray, in_lane: np.ndarray) -> int:
+        """The last vehicle of the home-lane platoon starting at ``first``: the ego may return to the
+        home lane only into a gap it fits, ``pass_margin`` ahead of the vehicle just passed and
+        the Situation Assessment's safety following distance (``s0 + T v``, II-B 1)) behind the
+        next one. A shorter gap is no place to return to (the ego would have to brake below the
+        passed vehicle's speed and be run into from behind), so that next vehicle is passed too."""
+        cfg = self.config.assessment
+        last = first
+        while True:
+            nxt = in_lane & (pos[:, 0] > pos[last, 0])
+            if not nxt.any():
+                return last
+            k = int(np.argmin(np.where(nxt, pos[:, 0], np.inf)))
+            slot = VEHICLE_LENGTH + self.config.pass_margin + cfg.standstill_distance + cfg.time_headway * max(vel[k, 0], 0.0)
+            if pos[k, 0] - pos[last, 0] - VEHICLE_LENGTH >= slot + VEHICLE_LENGTH:
+                return last
+            last = k
 
     def _pass_length(self, front: int | None, pos: np.ndarray, vel: np.ndarray, v_nom: float, offset_to_pass_lane: float) -> float:
         """Length [m] of the passing leg so the ego is ``pass_margin`` ahead of the overtaken vehicle before returning.
@@ -683,18 +703,42 @@ class PaperPlanner:
         traj = braking_trajectory(keep, v0, a0, decel, v_end)
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
 
+    def _lane_mask(self, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
+        """Traffic in the lanes a fallback drives through: the ego's own lane (by its lateral
+        position) and the home lane its lane-keeping path returns to."""
+        lanes = [d.ego_lateral] + ([] if self.home_lane is None else [LANE_WIDTH * self.home_lane])
+        return np.any([np.abs(pos[:, 1] - y) < LANE_WIDTH / 2 for y in lanes], axis=0)
+
     def _follower_speed(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray, v0: float) -> float:
-        """Speed of a vehicle close behind the ego in its lane (constant-velocity traffic cannot brake):
-        the fallback must not brake below it."""
+        """Least speed of the fallback: that of a vehicle close behind in the lanes it drives
+        through (constant-velocity traffic cannot brake, so a slower ego is run into from behind).
+
+        Below that speed the fallback speeds up to it, but never faster than the nearest
+        vehicle ahead in those lanes (matching its speed keeps the gap to it): a squeeze
+        between the two is not resolved by ramming the front one.
+        """
         if len(pos) == 0:
             return 0.0
-        behind = (np.abs(pos[:, 1] - d.ego_lateral) < LANE_WIDTH / 2) & (pos[:, 0] < 0.0) & (pos[:, 0] > -30.0)
-        return float(min(vel[behind, 0].max(), v0)) if behind.any() else 0.0
+        lanes = self._lane_mask(d, pos)
+        behind = lanes & (pos[:, 0] < 0.0) & (pos[:, 0] > -30.0)
+        if not behind.any():
+            return 0.0
+        v_min = float(vel[behind, 0].max())
+        ahead = lanes & (pos[:, 0] > 0.0)
+        if ahead.any():
+            k = int(np.argmin(np.where(ahead, pos[:, 0], np.inf)))
+            v_min = min(v_min, max(vel[k, 0], 0.0))
+        return float(v_min)
 
     def _required_deceleration(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray) -> float:
-        """Braking [m/s^2] for the fallback: the configured rate, or what stops the closing on the vehicle ahead in time."""
+        """Braking [m/s^2] for the fallback: the configured rate, or what stops the closing on the vehicle ahead in time.
+
+        The vehicle ahead is the nearest one in the ego's lane or in the home lane the fallback
+        path steers back to: after an aborted overtake (e.g. oncoming traffic, section II-B 3)
+        the ego must drop back behind the overtaken vehicle before its path re-enters that lane.
+        """
         decel = self.config.fallback_deceleration
-        ahead = (np.abs(pos[:, 1] - d.ego_lateral) < LANE_WIDTH / 2) & (pos[:, 0] > 0.0) if len(pos) else np.zeros(0, bool)
+        ahead = self._lane_mask(d, pos) & (pos[:, 0] > 0.0) if len(pos) else np.zeros(0, bool)
         if ahead.any():
             k = int(np.argmin(np.where(ahead, pos[:, 0], np.inf)))
             closing = d.ego_speed - vel[k, 0]

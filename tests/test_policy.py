@@ -231,3 +231,28 @@ def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch)
     lazy = HeuristicPerturbationPlanner(env)
     ev3 = lazy.evaluate_candidates(obs)
     assert ev3.best_overtake == ranked[1] and (ev3.time_feasible >= 0).sum() == 2
+
+
+@pytest.mark.parametrize("env_id,seed", [
+    ("overtake-twoway-v0", 10010),  # oncoming car seen mid-pass: the fallback steered back beside the overtaken car
+    ("overtake-dense-v0", 10015),  # fallback held 3 m/s in front of a 6 m/s car returning to the home lane
+    ("overtake-dense-v0", 10091),  # returned into a 27 m gap before a slower car, braked and was run into
+])
+def test_aborted_or_squeezed_pass_does_not_collide(env_id, seed):
+    """Evaluation seeds that collided before the abort / return-gap fixes (issue 5)."""
+    env = gym.make(env_id)
+    info, states, _ = _episode(env, HeuristicPerturbationPlanner(env), seed=seed)
+    assert not info["crashed"]
+    assert "SYSTEM-RUN/OVERTAKE" in states
+
+
+def test_return_gap_too_short_extends_the_pass_to_the_next_vehicle():
+    """_platoon_end: a home-lane gap shorter than pass_margin + s0 + T v_next (+ 2 L) is no place to return to."""
+    planner = HeuristicPerturbationPlanner()
+    vel = np.array([[6.0, 0.0], [5.5, 0.0], [5.0, 0.0]])
+    in_lane = np.ones(3, dtype=bool)
+    slot = 5.0 + planner.config.pass_margin + 5.0 + 3.0 * 5.5  # L + margin + s0 + T v_next
+    short = np.array([[0.0, 0.0], [2 * 5.0 + slot - 1.0, 0.0], [400.0, 0.0]])
+    long = np.array([[0.0, 0.0], [2 * 5.0 + slot + 1.0, 0.0], [400.0, 0.0]])
+    assert planner._platoon_end(0, short, vel, in_lane) == 1
+    assert planner._platoon_end(0, long, vel, in_lane) == 0
