@@ -398,9 +398,11 @@ class TimeScalingResult:
 
 
 def _valid_qp_data(q: np.ndarray, Px: np.ndarray, Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
-    """OSQP's own data check: finite costs and matrix values, no NaN bound, ``lo <= hi``."""
+    """OSQP's own data check: finite costs and matrix values, no NaN bound, ``lo <= hi``, no lower
+    bound at +inf and no upper bound at -inf (an overflowing exp(2Q) row, e.g. from near standstill)."""
     finite = np.isfinite(q).all() and np.isfinite(Px).all() and np.isfinite(Ax).all()
-    return bool(finite and not (np.isnan(lo).any() or np.isnan(hi).any()) and (lo <= hi).all())
+    bounds = not (np.isnan(lo).any() or np.isnan(hi).any()) and (lo <= hi).all()
+    return bool(finite and bounds and not (np.isposinf(lo).any() or np.isneginf(hi).any()))
 
 
 def _csc_pattern(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

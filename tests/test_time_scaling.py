@@ -420,3 +420,22 @@ def test_traversal_time_within_5_percent_of_toppra(scaler: TimeScaler) -> None:
     assert gaps.max() <= 0.05, gaps
     # toppra is time-optimal on a finer grid: the SCP cannot be noticeably faster.
     assert gaps.min() >= -0.01, gaps
+
+
+def test_overflowing_rows_fail_cleanly_without_an_osqp_error(capfd):
+    """From near standstill while braking hard, exp(2Q) of the eq. (14) rows overflows; the
+    solve must report failure itself instead of handing OSQP an upper bound of -inf."""
+    from planners.time_scaling import _valid_qp_data
+
+    ok = np.zeros(3)
+    assert _valid_qp_data(ok, ok, ok, np.array([-np.inf, 0.0]), np.array([1.0, np.inf]))
+    assert not _valid_qp_data(ok, ok, ok, np.array([-np.inf, 0.0]), np.array([-np.inf, 1.0]))
+    assert not _valid_qp_data(ok, ok, ok, np.array([np.inf, 0.0]), np.array([np.inf, 1.0]))
+    scaler = TimeScaler(TimeScalingConfig(), TimeScalingLimits(v_max=20.0, ax_max=3.0, ay_max=2.5, alpha_max=1.0))
+    u = scaler.u_grid
+    y = np.polynomial.Polynomial([0.0, 0.0, 0.0, 40.0, -60.0, 24.0])  # 4 m lane change over 200 m
+    path = [np.stack([[200.0 * u, np.full_like(u, 200.0), 0 * u, 0 * u][o], y.deriv(o)(u) if o else y(u)], axis=-1)
+            for o in range(4)]
+    result = scaler.solve(path, v0=0.1, a0=-2.07, v_target=17.1)
+    assert not result.success
+    assert "ERROR" not in capfd.readouterr().err
