@@ -383,7 +383,7 @@ def fit_selector(df_train: Any, layout: Any, feature_set: str, n: int, grid: dic
     x = design(df_train, feature_set, n)
     s, ok = candidate_table(df_train, layout)
     y = optimal_labels(s, ok, layout)
-    grid = grid or {"svc__C": [3.0, 10.0, 30.0, 100.0, 300.0], "svc__gamma": ["scale", 0.02, 0.05, 0.15]}
+    grid = grid or {"svc__C": [0.3, 1.0, 3.0, 10.0, 30.0, 100.0], "svc__gamma": ["scale", 0.01, 0.02, 0.05, 0.15]}
     pipe = Pipeline([("scaler", StandardScaler()), ("svc", SVC(kernel="rbf"))])
     search = GridSearchCV(pipe, grid, cv=GroupKFold(n_splits=folds), n_jobs=n_jobs, scoring="accuracy")
     search.fit(x, y, groups=df_train["seed"].to_numpy())
