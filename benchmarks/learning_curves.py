@@ -3,6 +3,7 @@
 Run::
 
     python -m benchmarks.learning_curves [--logs results/models/logs] [--out results/models/learning_curves.png]
+    python -m benchmarks.learning_curves --table   # the checkpoints' evaluation table (README)
 
 Reads ``<logs>/<algo>-<env_id>-seed<k>/*.monitor.csv`` (written by :mod:`benchmarks.train`),
 orders each run's episodes by their end time across the training envs, and plots the rolling
@@ -29,7 +30,7 @@ DEFAULT_OUT = REPO_ROOT / "results" / "models" / "learning_curves.png"
 RUN_PATTERN = re.compile(r"(?P<algo>[a-z0-9]+)-(?P<env_id>.+)-seed(?P<seed>\d+)")
 COLORS = {"ppo": "tab:blue", "sac": "tab:orange", "dqn": "tab:green"}
 
-__all__ = ["RunCurve", "load_run", "load_runs", "plot_learning_curves", "rolling_mean", "main"]
+__all__ = ["RunCurve", "evaluation_table", "load_run", "load_runs", "plot_learning_curves", "rolling_mean", "main"]
 
 
 @dataclass(frozen=True)
@@ -138,6 +139,24 @@ def plot_learning_curves(runs: Sequence[RunCurve], out: Path, window: int = 100,
     return out
 
 
+def evaluation_table(models: Path) -> str:
+    """Markdown table of every checkpoint's metadata (``<algo>-<env_id>-seed<k>.json``): steps,
+    wall time and the deterministic held-out evaluation written by :mod:`benchmarks.train`."""
+    import json
+
+    rows = []
+    for meta_path in sorted(Path(models).glob("*.json")):
+        if not RUN_PATTERN.fullmatch(meta_path.stem):
+            continue
+        meta = json.loads(meta_path.read_text())
+        ev = meta.get("eval", {})
+        rows.append((meta["algo"], meta["env_id"], int(meta["seed"]), int(meta["steps"]), float(meta["wall_time_s"]) / 60.0,
+                     float(ev.get("success_rate", float("nan"))), float(ev.get("collision_rate", float("nan")))))
+    lines = ["| algo | env | seed | steps | wall [min] | success | collision |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {a} | {e} | {k} | {n} | {w:.1f} | {sr:.2f} | {cr:.2f} |" for a, e, k, n, w, sr, cr in sorted(rows)]
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.learning_curves", description=__doc__.split("\n")[0])
@@ -145,7 +164,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="PNG path (default results/models/learning_curves.png)")
     parser.add_argument("--window", type=int, default=100, help="rolling window in episodes (default 100)")
     parser.add_argument("--dpi", type=int, default=120, help="figure DPI (default 120)")
+    parser.add_argument("--table", action="store_true",
+                        help="print the evaluation table of the checkpoints' metadata (the README's RL table) and exit")
     args = parser.parse_args(argv)
+    if args.table:
+        print(evaluation_table(args.logs.parent))
+        return 0
     runs = load_runs(args.logs)
     path = plot_learning_curves(runs, args.out, args.window, args.dpi)
     for r in runs:

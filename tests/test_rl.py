@@ -223,3 +223,16 @@ def test_checkpoint_loads_and_predicts_valid_actions(path):
             if terminated or truncated:
                 break
     env.close()
+
+
+def test_evaluation_table_reads_the_checkpoint_metadata(tmp_path):
+    import json
+
+    from benchmarks.learning_curves import evaluation_table
+
+    meta = {"algo": "ppo", "env_id": "overtake-v0", "seed": 2, "steps": 1000, "wall_time_s": 90.0,
+            "eval": {"success_rate": 0.5, "collision_rate": 0.25}}
+    (tmp_path / "ppo-overtake-v0-seed2.json").write_text(json.dumps(meta))
+    (tmp_path / "notes.json").write_text("{}")  # not a checkpoint's metadata: ignored
+    table = evaluation_table(tmp_path)
+    assert table.splitlines()[2] == "| ppo | overtake-v0 | 2 | 1000 | 1.5 | 0.50 | 0.25 |" and len(table.splitlines()) == 3
