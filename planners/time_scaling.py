@@ -397,12 +397,17 @@ class TimeScalingResult:
 # --------------------------------------------------------------------------------------------
 
 
+_OSQP_INFTY = 1e30
+"""OSQP reads bounds at or beyond this magnitude as infinite."""
+
+
 def _valid_qp_data(q: np.ndarray, Px: np.ndarray, Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
     """OSQP's own data check: finite costs and matrix values, no NaN bound, ``lo <= hi``, no lower
-    bound at +inf and no upper bound at -inf (an overflowing exp(2Q) row, e.g. from near standstill)."""
+    bound at +inf and no upper bound at -inf, where OSQP counts |bound| >= 1e30 as infinite (an
+    overflowing exp(2Q) row, e.g. from near standstill)."""
     finite = np.isfinite(q).all() and np.isfinite(Px).all() and np.isfinite(Ax).all()
     bounds = not (np.isnan(lo).any() or np.isnan(hi).any()) and (lo <= hi).all()
-    return bool(finite and bounds and not (np.isposinf(lo).any() or np.isneginf(hi).any()))
+    return bool(finite and bounds and not ((lo >= _OSQP_INFTY).any() or (hi <= -_OSQP_INFTY).any()))
 
 
 def _csc_pattern(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

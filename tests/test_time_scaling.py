@@ -431,6 +431,7 @@ def test_overflowing_rows_fail_cleanly_without_an_osqp_error(capfd):
     assert _valid_qp_data(ok, ok, ok, np.array([-np.inf, 0.0]), np.array([1.0, np.inf]))
     assert not _valid_qp_data(ok, ok, ok, np.array([-np.inf, 0.0]), np.array([-np.inf, 1.0]))
     assert not _valid_qp_data(ok, ok, ok, np.array([np.inf, 0.0]), np.array([np.inf, 1.0]))
+    assert not _valid_qp_data(ok, ok, ok, np.array([0.0, 0.0]), np.array([-3e30, 1.0]))  # OSQP: -inf
     scaler = TimeScaler(TimeScalingConfig(), TimeScalingLimits(v_max=20.0, ax_max=3.0, ay_max=2.5, alpha_max=1.0))
     u = scaler.u_grid
     y = np.polynomial.Polynomial([0.0, 0.0, 0.0, 40.0, -60.0, 24.0])  # 4 m lane change over 200 m
