@@ -202,9 +202,16 @@ def class_agreement(data: Path, model_path: str | None = None) -> dict[str, floa
             "equivalent": metrics["equivalence_widened"], "top1": metrics["top1"]}
 
 
-def _mean_ms(rs: list[dict[str, Any]], key: str) -> float:
-    values = np.concatenate([r[key] for r in rs]) if rs else np.zeros(0)
-    return 1e3 * float(np.mean(values)) if values.size else math.nan
+def _ms(values: np.ndarray, percentile: float | None = None) -> float:
+    """Mean (or ``percentile``) of times [s] in ms; NaN for none."""
+    if not values.size:
+        return math.nan
+    return 1e3 * float(np.mean(values) if percentile is None else np.percentile(values, percentile))
+
+
+def _times(rs: list[dict[str, Any]], key: str) -> np.ndarray:
+    """The per-replan times ``key`` of the episodes ``rs``, concatenated."""
+    return np.concatenate([r[key] for r in rs]) if rs else np.zeros(0)
 
 
 def _outcome(r: dict[str, Any]) -> tuple[bool, bool]:
@@ -221,8 +228,7 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = []
     for (name, search), rs in by.items():
         timed = [r for r in rs if r["timing"]]
-        cycle = np.concatenate([r["cycle"] for r in timed]) if timed else np.zeros(0)
-        search_t = np.concatenate([r["search"] for r in timed]) if timed else np.zeros(0)
+        cycle, search_t = _times(timed, "cycle"), _times(timed, "search")
         svm_timed = [r for r in by.get(("svm", search), []) if r["timing"]]
         ref = [(r["episode"], _outcome(r)) for r in rs if ("heuristic-81", search, r["episode"]) in outcome]
         other = "default" if search == "paper" else "paper"
@@ -230,10 +236,8 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         replans = int(sum(r["replans"] for r in timed))
         row = {"planner": name, "N": rs[0]["N"], "search_mode": search, "episodes": len(rs), "timing_episodes": len(timed),
                "replans": int(len(cycle)),
-               "cycle_mean_ms": 1e3 * float(np.mean(cycle)) if cycle.size else math.nan,
-               "cycle_p99_ms": 1e3 * float(np.percentile(cycle, 99)) if cycle.size else math.nan,
-               "search_mean_ms": 1e3 * float(np.mean(search_t)) if search_t.size else math.nan,
-               "search_p99_ms": 1e3 * float(np.percentile(search_t, 99)) if search_t.size else math.nan,
+               "cycle_mean_ms": _ms(cycle), "cycle_p99_ms": _ms(cycle, 99),
+               "search_mean_ms": _ms(search_t), "search_p99_ms": _ms(search_t, 99),
                "time_scalings_per_replan": float(sum(r["time_scalings"] for r in timed) / max(replans, 1)),
                "success_rate": float(np.mean([r["success"] for r in rs])),
                "collision_rate": float(np.mean([r["collision"] for r in rs])),
@@ -242,10 +246,10 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
                "widenings_per_replan": float(sum(r["widenings"] for r in rs) / max(sum(r["replans"] for r in rs), 1)),
                "fallbacks_per_replan": float(sum(r["fallbacks"] for r in rs) / max(sum(r["replans"] for r in rs), 1))}
         if any(r["floor"] for r in timed):
-            row["floor_search_mean_ms"] = 1e3 * float(np.mean(np.concatenate([r["floor"] for r in timed])))
+            row["floor_search_mean_ms"] = _ms(_times(timed, "floor"))
         if name != "svm" and timed and svm_timed:
-            row["saved_cycle_pct"] = 100.0 * (1.0 - _mean_ms(svm_timed, "cycle") / row["cycle_mean_ms"])
-            row["saved_search_pct"] = 100.0 * (1.0 - _mean_ms(svm_timed, "search") / row["search_mean_ms"])
+            row["saved_cycle_pct"] = 100.0 * (1.0 - _ms(_times(svm_timed, "cycle")) / row["cycle_mean_ms"])
+            row["saved_search_pct"] = 100.0 * (1.0 - _ms(_times(svm_timed, "search")) / row["search_mean_ms"])
             row["paper_saved_pct"] = PAPER_SAVED.get(row["N"], math.nan)
             row["paper_heuristic_s"] = PAPER_HEURISTIC_S.get(row["N"], math.nan)
         rows.append(row)

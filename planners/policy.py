@@ -698,7 +698,7 @@ class PaperPlanner:
         self.fallbacks += 1
         keep = family.subset([0]).derivatives(self._u_out, 0)[0][0]
         v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
-        v_end = max(v_end, self._follower_speed(d, pos, vel, v0))
+        v_end = max(v_end, self._follower_speed(d, pos, vel))
         decel = self._required_deceleration(d, pos, vel)
         traj = braking_trajectory(keep, v0, a0, decel, v_end)
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
@@ -709,7 +709,14 @@ class PaperPlanner:
         lanes = [d.ego_lateral] + ([] if self.home_lane is None else [LANE_WIDTH * self.home_lane])
         return np.any([np.abs(pos[:, 1] - y) < LANE_WIDTH / 2 for y in lanes], axis=0)
 
-    def _follower_speed(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray, v0: float) -> float:
+    def _fallback_leader(self, d: DecodedObservation, pos: np.ndarray) -> int | None:
+        """Index of the nearest vehicle ahead in the fallback's lanes (:meth:`_lane_mask`), or None."""
+        if len(pos) == 0:
+            return None
+        ahead = self._lane_mask(d, pos) & (pos[:, 0] > 0.0)
+        return int(np.argmin(np.where(ahead, pos[:, 0], np.inf))) if ahead.any() else None
+
+    def _follower_speed(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray) -> float:
         """Least speed of the fallback: that of a vehicle close behind in the lanes it drives
         through (constant-velocity traffic cannot brake, so a slower ego is run into from behind).
 
@@ -719,14 +726,12 @@ class PaperPlanner:
         """
         if len(pos) == 0:
             return 0.0
-        lanes = self._lane_mask(d, pos)
-        behind = lanes & (pos[:, 0] < 0.0) & (pos[:, 0] > -30.0)
+        behind = self._lane_mask(d, pos) & (pos[:, 0] < 0.0) & (pos[:, 0] > -30.0)
         if not behind.any():
             return 0.0
         v_min = float(vel[behind, 0].max())
-        ahead = lanes & (pos[:, 0] > 0.0)
-        if ahead.any():
-            k = int(np.argmin(np.where(ahead, pos[:, 0], np.inf)))
+        k = self._fallback_leader(d, pos)
+        if k is not None:
             v_min = min(v_min, max(vel[k, 0], 0.0))
         return float(v_min)
 
@@ -738,9 +743,8 @@ class PaperPlanner:
         the ego must drop back behind the overtaken vehicle before its path re-enters that lane.
         """
         decel = self.config.fallback_deceleration
-        ahead = self._lane_mask(d, pos) & (pos[:, 0] > 0.0) if len(pos) else np.zeros(0, bool)
-        if ahead.any():
-            k = int(np.argmin(np.where(ahead, pos[:, 0], np.inf)))
+        k = self._fallback_leader(d, pos)
+        if k is not None:
             closing = d.ego_speed - vel[k, 0]
             room = pos[k, 0] - self.semi_axes[0] - 1.0
             if closing > 0.0:
