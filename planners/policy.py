@@ -30,7 +30,8 @@ runs with ``R = 1``: an exact ellipse test with the paper's closed-form circle m
 
 Nominal timing. Every candidate is traversed at the cruise speed ``desired_speed`` (the paper's
 ``v_current``; using the cruise speed lets the ego regain speed after a SLOW-DOWN) and the VO is
-evaluated at every sample of that timing. Where the nominal timing itself drives into a vehicle
+evaluated at every sample of that timing (lane keeping: at the samples of its first
+``lane_keep_preview`` seconds; replanning revisits the rest). Where the nominal timing itself drives into a vehicle
 (e.g. the lane-keeping path behind a slower car), later samples of that vehicle are meaningless
 under nominal timing; they are dropped, and the cones of the samples before the conflict bound
 ``s`` (for a slower front car: ``s <= v_front / desired_speed``, i.e. follow it).
@@ -62,11 +63,13 @@ from planners.behaviour import (
     recommend,
 )
 from planners.primitives import (
+    LANE_KEEP,
     OVERTAKE,
     CandidateSet,
     PrimitiveConfig,
     bicycle_course_curvature,
     candidate_family,
+    lane_keeping_candidate,
 )
 from planners.time_scaling import TimeScaler, TimeScalingConfig, TimeScalingLimits
 from planners.tracker import TrackerConfig, track
@@ -103,11 +106,15 @@ class PlannerConfig:
     overtake_min_scale: float = 0.9  # OVERTAKE is feasible if some overtaking candidate has s_res >= this
     pass_margin: float = 4.0  # [m] bumper gap ahead of the overtaken vehicle before returning to its lane
     min_passing_speed_gain: float = 2.5  # [m/s] an overtake must be driven this much faster than the overtaken vehicle
+    running_passing_speed_gain: float = 1.0  # [m/s] the same margin for continuing a running overtake (hysteresis)
     fallback_deceleration: float = 3.0  # [m/s^2] SLOW-DOWN braking profile when no plan is admissible
     emergency_ttc: float = 1.5  # [s] below this time to collision with nothing admissible: SYSTEM-STOP
     creep_speed: float = 1.0  # [m/s] below this speed a start-up uses a constant-acceleration profile
     creep_acceleration: float = 1.5  # [m/s^2] acceleration of that start-up profile
     plan_check_horizon: float = 3.0  # [s] the time-scaled plan is checked against the traffic this far ahead
+    follow_time_headway: float = 1.5  # [s] SLOW-DOWN follows the front vehicle at s0 + this x its speed (bumper gap)
+    follow_relaxation: float = 2.0  # [s] a gap error closes at gap error / this (relative speed of the follow speed)
+    lane_keep_preview: float = 4.0  # [s] the VO judges the lane-keeping candidate on its samples this far ahead
     time_scale_all: bool = False  # time-scale every admissible candidate before choosing (the paper's search, Table I)
     primitives: PrimitiveConfig = field(default_factory=PrimitiveConfig)
     vo: VelocityObstacleConfig = field(default_factory=lambda: VelocityObstacleConfig(s_min=0.0, s_max=1.5, horizon=2.5))
@@ -119,7 +126,7 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         for name, lo, hi in (
             ("desired_speed", 0.5, 40.0), ("replan_period", 0.01, 10.0), ("overtake_min_scale", 0.0, 2.0),
-            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0), ("plan_check_horizon", 0.0, 60.0), ("creep_speed", 0.0, 10.0), ("creep_acceleration", 0.1, 10.0),
+            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("running_passing_speed_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0), ("plan_check_horizon", 0.0, 60.0), ("lane_keep_preview", 0.0, 60.0), ("follow_time_headway", 0.0, 10.0), ("follow_relaxation", 0.1, 60.0), ("creep_speed", 0.0, 10.0), ("creep_acceleration", 0.1, 10.0),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
@@ -198,6 +205,11 @@ def candidate_scales(
     inside = np.hypot(*np.moveaxis(ego_p[:, None] - traffic, -1, 0)) < 1.0  # (N, n, K)
     later = np.cumsum(inside[..., 1:], axis=-1) > 0
     dropped = np.concatenate([np.zeros_like(inside[..., :1]), later], axis=-1)
+    # Lane keeping is judged on its first lane_keep_preview seconds only: replanning revisits the
+    # rest, and a slower car far ahead must not hold the ego at its speed from afar (it would
+    # never come close enough for the Situation Assessment to detect it and overtake).
+    beyond = (family.kind == LANE_KEEP)[:, None, None] & (timing.t > config.lane_keep_preview)[:, None, :]
+    dropped = dropped | beyond
     lo = np.where(dropped, np.inf, lo)
     hi = np.where(dropped, -np.inf, hi)
     return resultant_scale(lo, hi, config.vo.s_min, config.vo.s_max)
@@ -413,11 +425,29 @@ class PaperPlanner:
             overtaking = searched[family.kind[searched] == OVERTAKE]
             if ev.best_overtake is not None:
                 choice = ev.best_overtake
+            elif s_res[0] >= self.config.overtake_min_scale:  # nothing to pass with, but back in lane is free
+                choice = 0
             else:  # nothing admissible at the overtaking threshold: the least bad overtaking candidate, or return
                 choice = self._any(overtaking, s_res)
         else:  # (the return leg of a finished pass is lane keeping towards the home lane too)
             choice = 0  # lane keeping: FOLLOW-LANE (s ~ 1) or SLOW-DOWN (s < 1)
+        if choice == 0 and state is BrokerState.RUN_SLOW_DOWN:  # follow the front vehicle at a distance
+            s_res = s_res.copy()
+            s_res[0] = min(s_res[0], self._follow_speed(ev.assessment, d) / v_nom)
         self.plan = self._time_scale(family, choice, s_res, searched, d, v_nom, state, pos, vel, ev.profiles)
+
+    def _follow_speed(self, assessment: Any, d: DecodedObservation) -> float:
+        """SLOW-DOWN's speed cap [m/s] (II-B 2), "follow the front vehicle"): the front vehicle's
+        speed plus the gap error to ``s0 + follow_time_headway * v_front`` over ``follow_relaxation``.
+        The VO alone would let the ego close in to its ellipse, too close to pull out and overtake
+        later; this gap lies inside the Situation Assessment's detection distance (time headway
+        3 s), so the front vehicle stays detected. Infinite without a same-direction front vehicle."""
+        k = assessment.front_index
+        if k is None or assessment.front_oncoming:
+            return math.inf
+        v_front = max(float(d.velocity[k]), 0.0)
+        target = self.config.assessment.standstill_distance + self.config.follow_time_headway * v_front
+        return max(v_front + (assessment.front_gap - target) / self.config.follow_relaxation, 0.0)
 
     def evaluate_candidates(self, observation: np.ndarray) -> CandidateEvaluation:
         """Modular control without side effects (III-A to III-D): the candidate family for this
@@ -499,7 +529,7 @@ class PaperPlanner:
         front = self._overtaken_vehicle(pos, vel, home_y, include_alongside=running_overtake)
         pass_offset = d.ego_lateral - LANE_WIDTH * pass_lane
         v_nom = cfg.desired_speed
-        family, searched, s_res = self._evaluate(ego, obs, pos, vel, front, home_y, pass_lane, pass_offset, v_nom)
+        family, searched, s_res = self._evaluate(ego, obs, pos, vel, front, home_y, pass_lane, pass_offset, v_nom, running_overtake)
         overtaking = searched[family.kind[searched] == OVERTAKE]
         best = select_candidate(s_res[overtaking]) if len(overtaking) else None
         if best is not None and s_res[overtaking[best]] < cfg.overtake_min_scale:
@@ -508,14 +538,15 @@ class PaperPlanner:
             first = (family, searched, s_res, v_nom)
             keep_speed = s_res[0] * v_nom  # lane keeping keeps its cruise-speed verdict
             v_nom = float(max(s_res[overtaking[best]] * v_nom, 0.5))
-            family, searched, s_res = self._evaluate(ego, obs, pos, vel, front, home_y, pass_lane, pass_offset, v_nom)
+            family, searched, s_res = self._evaluate(ego, obs, pos, vel, front, home_y, pass_lane, pass_offset, v_nom, running_overtake)
             s_res[0] = keep_speed / v_nom
             if not np.isfinite(s_res[family.kind == OVERTAKE]).any():  # nothing at that speed: keep pass 1
                 family, searched, s_res, v_nom = first
         overtaking = searched[family.kind[searched] == OVERTAKE]
         ok = s_res[overtaking] >= cfg.overtake_min_scale
         if front is not None:
-            ok &= s_res[overtaking] * v_nom >= vel[front, 0] + cfg.min_passing_speed_gain
+            gain = cfg.running_passing_speed_gain if running_overtake else cfg.min_passing_speed_gain
+            ok &= s_res[overtaking] * v_nom >= vel[front, 0] + gain
         admissible = overtaking[ok]
         ranking = admissible[preference_order(s_res[admissible])]
         time_feasible, profiles, best_overtake = self._time_scale_ranked(family, ranking, s_res, v_nom, d, pos, vel)
@@ -545,10 +576,17 @@ class PaperPlanner:
         return status, profiles, best
 
     def _evaluate(self, ego: EgoState, obs: np.ndarray, pos: np.ndarray, vel: np.ndarray, front: int | None,
-                  home_y: float, pass_lane: int, pass_offset: float, v_nom: float) -> tuple[CandidateSet, np.ndarray, np.ndarray]:
-        """Candidate family at nominal speed ``v_nom`` (III-A), the searched subset (III-B/C) and its s_res (III-D)."""
+                  home_y: float, pass_lane: int, pass_offset: float, v_nom: float, running_overtake: bool
+                  ) -> tuple[CandidateSet, np.ndarray, np.ndarray]:
+        """Candidate family at nominal speed ``v_nom`` (III-A), the searched subset (III-B/C) and its s_res (III-D).
+
+        Outside a running overtake lane keeping returns to the home lane promptly (an aborted
+        pass must not leave the ego between lanes); during one it merges back gently, as the
+        SLOW-DOWN fallback does (:meth:`_fallback_path`), so it drops behind a vehicle still alongside.
+        """
         pass_length = self._pass_length(front, pos, vel, v_nom, pass_offset)
-        family = candidate_family(ego, home_y, LANE_WIDTH * pass_lane, min(pass_length, 1000.0), self.config.primitives)
+        family = candidate_family(ego, home_y, LANE_WIDTH * pass_lane, min(pass_length, 1000.0), self.config.primitives,
+                                  prompt_return=not running_overtake)
         searched = self._searched(obs, family)
         s_res = np.full(len(family), np.nan)
         s_res[searched] = candidate_scales(family.subset(searched), pos, vel, self.semi_axes, v_nom, self.config)
@@ -696,12 +734,22 @@ class PaperPlanner:
             self.creeps += int(creep)
             return Plan(traj, int(choice), kind, s, s_res, searched, family)
         self.fallbacks += 1
-        keep = family.subset([0]).derivatives(self._u_out, 0)[0][0]
+        keep = self._fallback_path(family, d)
         v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
         v_end = max(v_end, self._follower_speed(d, pos, vel))
         decel = self._required_deceleration(d, pos, vel)
         traj = braking_trajectory(keep, v0, a0, decel, v_end)
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
+
+    def _fallback_path(self, family: CandidateSet, d: DecodedObservation) -> np.ndarray:
+        """(k, 2) path of the SLOW-DOWN fallback: back to the home lane along the first third of the
+        lane-keeping candidate's length (:func:`planners.primitives.lane_keeping_candidate`), more
+        gently than the candidate itself, so braking beside a vehicle in the home lane drops back
+        behind it before the path re-enters that lane."""
+        ego = self._ego_state(d)
+        length = float(family.control_points[0, -1, -1, 0] - ego.x)
+        y_home = LANE_WIDTH * (self.home_lane or 0)
+        return lane_keeping_candidate(ego, y_home, max(length, 1.0)).derivatives(self._u_out, 0)[0][0]
 
     def _lane_mask(self, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
         """Traffic in the lanes a fallback drives through: the ego's own lane (by its lateral

@@ -37,7 +37,8 @@ first, so overtaking candidate ``j`` has family index ``j + 1``.
 
 Lane keeping (and SLOW-DOWN, which is the same path driven with a velocity scale ``s < 1``) is
 one candidate of the same 3-segment shape: from the ego state to the lane centre ``y_lane`` in
-the first third of its length, then straight along it.
+the first third of its length (or, ``prompt_return`` in :func:`candidate_family`, within
+``LANE_KEEP_RETURN_TIME`` at the ego speed), then straight along it.
 
 Frame (see :mod:`overtake_env.features`): x along the road, y across it, heading from +x
 towards +y, curvature positive when turning towards +y. ``EgoState.heading`` is taken as the
@@ -74,6 +75,9 @@ __all__ = [
 ]
 
 LANE_KEEP = 0
+LANE_KEEP_RETURN_TIME = 4.0
+"""[s] with ``prompt_return`` the lane-keeping candidate of :func:`candidate_family` is back at
+the lane centre after this time at the ego speed (at most the longest lane-change length)."""
 """``CandidateSet.kind`` of the lane-keeping (and slow-down) candidate."""
 OVERTAKE = 1
 """``CandidateSet.kind`` of an overtaking candidate."""
@@ -622,8 +626,11 @@ def _overtaking_joints(
     return joint_x, joint_y, p_idx, q_idx
 
 
-def _lane_keeping_joints(ego: EgoState, y_lane: float, length: float) -> tuple[np.ndarray, np.ndarray]:
-    joint_x = ego.x + length * np.array([[1.0, 2.0, 3.0]]) / N_SEGMENTS
+def _lane_keeping_joints(ego: EgoState, y_lane: float, length: float, reach: float | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Joints of the lane-keeping path: at the lane centre after ``min(reach, length / 3)``, then straight."""
+    first = length / N_SEGMENTS if reach is None else min(reach, length / N_SEGMENTS)
+    joint_x = ego.x + np.array([[first, 0.5 * (first + length), length]])
     joint_y = np.full((1, N_SEGMENTS), y_lane)
     return joint_x, joint_y
 
@@ -654,9 +661,15 @@ def lane_keeping_candidate(ego: EgoState, y_lane: float, length: float) -> Candi
 
 
 def candidate_family(
-    ego: EgoState, y_lane: float, y_pass: float, pass_length: float, config: PrimitiveConfig
+    ego: EgoState, y_lane: float, y_pass: float, pass_length: float, config: PrimitiveConfig,
+    prompt_return: bool = False,
 ) -> CandidateSet:
-    """Lane keeping (index 0) + the N overtaking candidates back to ``y_lane`` (j -> j + 1); section III-A."""
+    """Lane keeping (index 0) + the N overtaking candidates back to ``y_lane`` (j -> j + 1); section III-A.
+
+    The lane-keeping candidate reaches ``y_lane`` after a third of its length, or with
+    ``prompt_return`` after ``LANE_KEEP_RETURN_TIME`` at the ego speed (at most the longest lane
+    change), however long the pass leg is.
+    """
     _check_ego(ego)
     y_lane = _check_finite(y_lane, "y_lane")
     y_pass = _check_finite(y_pass, "y_pass")
@@ -666,7 +679,10 @@ def candidate_family(
     keep = config.lane_keep_length
     if keep is None:
         keep = 2.0 * config.lane_change_length_range[1] + pass_length
-    keep_x, keep_y = _lane_keeping_joints(ego, y_lane, float(keep))
+    reach = None
+    if prompt_return:  # within LANE_KEEP_RETURN_TIME at the ego speed, at most the longest lane change
+        reach = min(max(LANE_KEEP_RETURN_TIME * ego.speed, 1.0), config.lane_change_length_range[1])
+    keep_x, keep_y = _lane_keeping_joints(ego, y_lane, float(keep), reach=reach)
     over_x, over_y, p_idx, q_idx = _overtaking_joints(ego, y_pass, y_lane, pass_length, config)
     # One spline build for the whole family: cheaper than building two sets and concatenating.
     cp = _three_segment_paths(ego, np.concatenate([keep_x, over_x]), np.concatenate([keep_y, over_y]))

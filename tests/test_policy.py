@@ -256,3 +256,60 @@ def test_return_gap_too_short_extends_the_pass_to_the_next_vehicle():
     long = np.array([[0.0, 0.0], [2 * 5.0 + slot + 1.0, 0.0], [400.0, 0.0]])
     assert planner._platoon_end(0, short, vel, in_lane) == 1
     assert planner._platoon_end(0, long, vel, in_lane) == 0
+
+
+def test_slow_down_follow_speed_keeps_the_follow_gap():
+    """_follow_speed (SLOW-DOWN, "follow the front vehicle"): the front vehicle's speed at the target
+    bumper gap s0 + follow_time_headway v_front, faster/slower by gap error / follow_relaxation,
+    never negative; no cap without a same-direction front vehicle."""
+    from types import SimpleNamespace
+
+    planner = HeuristicPerturbationPlanner()
+    cfg = planner.config
+    d = SimpleNamespace(velocity=np.array([6.0, 0.0]))
+    target = cfg.assessment.standstill_distance + cfg.follow_time_headway * 6.0
+
+    def cap(gap, index=0, oncoming=False):
+        return planner._follow_speed(SimpleNamespace(front_index=index, front_oncoming=oncoming, front_gap=gap), d)
+
+    assert cap(target) == pytest.approx(6.0)
+    assert cap(target + 4.0) == pytest.approx(6.0 + 4.0 / cfg.follow_relaxation)
+    assert cap(target - 4.0) == pytest.approx(6.0 - 4.0 / cfg.follow_relaxation)
+    assert cap(0.0) == 0.0
+    assert cap(10.0, index=None) == np.inf and cap(10.0, oncoming=True) == np.inf
+    # The follow gap lies inside the Situation Assessment's detection distance, so the front
+    # vehicle stays detected (and overtaking is reconsidered) while following at it.
+    assert target < cfg.assessment.standstill_distance + cfg.assessment.time_headway * 6.0
+
+
+def test_lane_keeping_vo_ignores_a_slow_car_beyond_its_preview():
+    """candidate_scales: a slower car far ahead (the nominal lane-keeping timing reaches it after the
+    lane_keep_preview) does not hold the ego at its speed; a near one still bounds s (follow it)."""
+    from planners.policy import candidate_scales
+    from planners.primitives import candidate_family
+    from planners.trajectory import EgoState
+
+    planner = HeuristicPerturbationPlanner()
+    cfg = planner.config
+    family = candidate_family(EgoState(x=0.0, y=0.0, heading=0.0, speed=15.0), 0.0, 4.0, 200.0, cfg.primitives).subset([0])
+    vel = np.array([[5.0, 0.0]])
+
+    def s_keep(x_front, config=cfg):
+        return float(candidate_scales(family, np.array([[x_front, 0.0]]), vel, planner.semi_axes, 15.0, config)[0])
+
+    assert s_keep(120.0) == pytest.approx(1.0)  # reached after ~12 s of nominal timing
+    assert s_keep(120.0, PlannerConfig(lane_keep_preview=60.0)) < 0.5  # judged on every sample: follow from afar
+    assert s_keep(25.0) < 0.5  # within the preview: slow down
+
+
+@pytest.mark.parametrize("env_id,seed", [
+    ("overtake-twoway-v0", 10004),  # SLOW-DOWN closed in to a 2 m gap for 20 s, too close to pull out: time-out
+    ("overtake-dense-v0", 10013),  # lane keeping crawled at a car 90 m ahead, undetected, and was run into
+    ("overtake-dense-v0", 10000),  # aborted pass: lane keeping drifted between lanes along a 380 m first segment
+])
+def test_follow_gap_preview_and_prompt_return_complete_the_pass(env_id, seed):
+    """Evaluation seeds that timed out or collided before the follow gap, the lane-keeping preview
+    and the prompt return of lane keeping (issue 5)."""
+    env = gym.make(env_id)
+    info, states, _ = _episode(env, HeuristicPerturbationPlanner(env), seed=seed)
+    assert info["is_success"] and not info["crashed"]

@@ -465,3 +465,22 @@ def test_bicycle_course_and_curvature_match_integrated_model() -> None:
     area2 = abs((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
     circum = np.linalg.norm(b - a) * np.linalg.norm(c - b) * np.linalg.norm(c - a) / (2.0 * area2)
     assert math.isclose(kappa, 1.0 / circum, rel_tol=1e-3)
+
+
+@pytest.mark.parametrize("speed,reach", [(6.0, 24.0), (15.0, 60.0), (30.0, 70.0)])
+def test_prompt_return_lane_keeping_reaches_the_lane_within_the_return_time(speed, reach) -> None:
+    """candidate_family(prompt_return=True): lane keeping is on the lane centre LANE_KEEP_RETURN_TIME
+    (4 s) at the ego speed ahead (at most the longest lane change, 70 m), not after a third of a
+    pass leg of hundreds of metres; the overtaking candidates do not change."""
+    ego = EgoState(x=10.0, y=2.0, heading=0.0, speed=speed)
+    config = PrimitiveConfig()
+    slow = candidate_family(ego, Y_LANE, Y_PASS, 600.0, config)
+    prompt = candidate_family(ego, Y_LANE, Y_PASS, 600.0, config, prompt_return=True)
+    np.testing.assert_array_equal(slow.control_points[1:], prompt.control_points[1:])
+    u = np.linspace(0.0, 1.0, 4001)
+    (xy_prompt,) = prompt.subset([0]).derivatives(u, 0)
+    (xy_slow,) = slow.subset([0]).derivatives(u, 0)
+    on_lane = np.abs(xy_prompt[0, :, 1] - Y_LANE) < 1e-9
+    first = xy_prompt[0, np.argmax(on_lane), 0] - ego.x
+    assert first == pytest.approx(reach, abs=0.5) and on_lane[np.argmax(on_lane):].all()
+    assert np.abs(xy_slow[0, xy_slow[0, :, 0] < ego.x + 150.0, 1] - Y_LANE).min() > 0.05  # the slow drift
