@@ -19,8 +19,9 @@ own situation (home lane and running-overtake flag of the automaton, i.e. exactl
 selector is asked at that replan, mid-manoeuvre states included). Up to ``max_states`` rows per
 scenario. Labels: class of ``best_overtake`` (admissible by the VO rule, s_res closest to 1, ties
 to the lowest index, and its time scaling (eqs. 8-15) feasible with a collision-free plan), or the
-extra ``none`` label c when no overtaking candidate is feasible; the planner uses a predicted
-``none`` as "do not widen" (see :mod:`planners.selector`), so the label is kept.
+extra ``none`` label c when no overtaking candidate is feasible; the planner widens a predicted
+``none`` to the neighbours of the runner-up class at most (see :mod:`planners.selector`), so
+the label is kept.
 
 Per-candidate columns: ``s<j>`` (s_res), ``ts<j>`` (time scaling: 1 feasible, 0 infeasible, -1
 not run) and ``ok<j>`` (VO-admissible and not known time-infeasible). The rollout planner uses the
@@ -117,6 +118,7 @@ def _recording_planner(env: Any) -> Any:
 
     class RecordingPlanner(HeuristicPerturbationPlanner):
         recorded: tuple | None = None
+        time_scale_unneeded = True  # every recorded situation is labelled by time scaling
 
         def _evaluate_situation(self, d, obs, home_lane, running_overtake, *args, **kwargs):  # noqa: ANN001 (planner hook)
             ev = super()._evaluate_situation(d, obs, home_lane, running_overtake, *args, **kwargs)
@@ -534,7 +536,7 @@ def _write_report(path: Path, out: dict) -> None:
         f"(no widening) holds a feasible candidate within {SCORE_TOLERANCE} of the exhaustive optimum s_res, "
         "or the truth is `none` (then every subset gives the same lane-keeping outcome); eq(class|feasible): "
         "the same over rows where an overtake is feasible. eq(widened): the same after the planner's "
-        "widening (class -> neighbours -> all; no widening after a `none` prediction). false none: "
+        "widening (class -> neighbours -> all; after a `none` prediction: runner-up class -> its neighbours). false none: "
         "`none` predicted while an overtake was feasible (a missed overtake this replan). "
         "widened: rows that needed at least one widening; searched: mean overtaking candidates "
         "searched (N = 80 for the heuristic).",

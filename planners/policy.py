@@ -266,6 +266,10 @@ class PaperPlanner:
     inside an episode.
     """
 
+    time_scale_unneeded = False
+    """Time-scale the admissible overtaking candidates even when this cycle's decision does not
+    depend on them (:meth:`_overtake_wanted`): for labelling data and :meth:`evaluate_candidates`."""
+
     def __init__(self, env: Any = None, config: PlannerConfig | None = None, selector: Selector | str | None = "svm",
                  model_path: Any = None) -> None:
         from overtake_env.env import OvertakeEnv  # public config only; no simulator state is read
@@ -457,12 +461,13 @@ class PaperPlanner:
         obs = np.asarray(observation, dtype=np.float64)
         d = self.layout.decode(obs)
         lane = assess(d, LANE_WIDTH, self.lanes_count, self.config.assessment).ego_lane
-        saved = self.scaler, self.time_scalings, self.widenings, dict(self.last_info)
+        saved = self.scaler, self.time_scalings, self.widenings, dict(self.last_info), self.time_scale_unneeded
         self.scaler = TimeScaler(self.config.time_scaling, self.config.limits)
+        self.time_scale_unneeded = True
         try:
             return self._evaluate_situation(d, obs, lane, running_overtake=False)
         finally:
-            self.scaler, self.time_scalings, self.widenings, self.last_info = saved
+            self.scaler, self.time_scalings, self.widenings, self.last_info, self.time_scale_unneeded = saved
 
     def _evaluate_situation(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
                             running_overtake: bool, pass_lane: int | None = None) -> CandidateEvaluation:
@@ -475,7 +480,7 @@ class PaperPlanner:
         selector.begin()
         ev = self._evaluate_sides(d, obs, home_lane, running_overtake, pass_lane)
         while (not ev.feasible and selector.level + 1 < selector.levels
-               and self._widening_can_help(ev, d) and self._overtake_wanted(ev, d, running_overtake)):
+               and self._widening_can_help(ev, d) and self._overtake_wanted(ev.front, ev.assessment, d, running_overtake)):
             selector.widen_to(selector.level + 1)
             self.widenings += 1
             ev = self._evaluate_sides(d, obs, home_lane, running_overtake, pass_lane)
@@ -492,17 +497,20 @@ class PaperPlanner:
         v_front = float(np.asarray(d.velocity)[np.asarray(d.present)][ev.front])
         return self.config.desired_speed - v_front >= 0.5
 
-    def _overtake_wanted(self, ev: CandidateEvaluation, d: DecodedObservation, running_overtake: bool) -> bool:
+    def _overtake_wanted(self, front: int | None, assessment: Any, d: DecodedObservation, running_overtake: bool) -> bool:
         """Whether this cycle's decision depends on overtake feasibility (Fig. 3): the Behaviour
         Specialist recommends OVERTAKE only with a same-direction front vehicle detected, and a
-        running overtake needs a candidate until the overtaken vehicle is passed. Otherwise the
-        plan is lane keeping whatever the subset, so widening would be wasted work."""
+        running overtake needs a candidate until the overtaken vehicle ``front`` is passed.
+        Otherwise the plan is lane keeping whatever the subset, so time-scaling overtaking
+        candidates or widening the subset would be wasted work."""
         if self.broker.state is BrokerState.STOP:
             return False
         if running_overtake:
-            x_front = float(np.asarray(d.rel_position)[np.asarray(d.present)][ev.front, 0])
+            if front is None:
+                return False
+            x_front = float(np.asarray(d.rel_position)[np.asarray(d.present)][front, 0])
             return x_front >= -(VEHICLE_LENGTH + self.config.pass_margin)
-        return bool(ev.assessment.front_detected and not ev.assessment.front_oncoming)
+        return bool(assessment.front_detected and not assessment.front_oncoming)
 
     def _evaluate_sides(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
                         running_overtake: bool, pass_lane: int | None = None) -> CandidateEvaluation:
@@ -549,6 +557,8 @@ class PaperPlanner:
             ok &= s_res[overtaking] * v_nom >= vel[front, 0] + gain
         admissible = overtaking[ok]
         ranking = admissible[preference_order(s_res[admissible])]
+        if not (self.time_scale_unneeded or self._overtake_wanted(front, assessment, d, running_overtake)):
+            ranking = ranking[:0]  # the decision does not depend on it: no SCP solve (time_feasible stays -1)
         time_feasible, profiles, best_overtake = self._time_scale_ranked(family, ranking, s_res, v_nom, d, pos, vel)
         return CandidateEvaluation(
             family=family, searched=searched, s_res=s_res, nominal_speed=v_nom, best_overtake=best_overtake,
