@@ -122,7 +122,7 @@ def _recording_planner(env: Any) -> Any:
 
         def _evaluate_situation(self, d, obs, home_lane, running_overtake, *args, **kwargs):  # noqa: ANN001 (planner hook)
             ev = super()._evaluate_situation(d, obs, home_lane, running_overtake, *args, **kwargs)
-            self.recorded = (ev, home_lane, running_overtake)
+            self.recorded = (ev, home_lane, running_overtake, float(self.last_action[0]))
             return ev
 
     return RecordingPlanner(env)
@@ -132,7 +132,7 @@ def _row(planner: Any, obs: np.ndarray, scenario: int, seed: int, env_id: str, s
     from planners.primitives import OVERTAKE
     from planners.selector import family_context, overtake_feasible
 
-    ev, home_lane, running = planner.recorded
+    ev, home_lane, running, a0 = planner.recorded
     d = planner.layout.decode(obs)
     v_front = float(d.velocity[d.present][ev.front]) if ev.front is not None else float("nan")
     s_over = ev.s_res[1:]
@@ -150,6 +150,7 @@ def _row(planner: Any, obs: np.ndarray, scenario: int, seed: int, env_id: str, s
            "pass_lane": int(getattr(ev, "pass_lane", -1)),
            "ego_lateral": d.ego_lateral, "ego_heading": d.ego_heading,
            "nominal_speed": float(ev.nominal_speed), "front_speed": v_front, "s_lk": float(ev.s_res[0]),
+           "a0": a0,  # the ego acceleration the time scaling started from (eq. 13), last commanded
            "best": best}
     feats = planner.layout.paper_features(obs).astype(float)
     row.update({f"f{k}": float(v) for k, v in enumerate(feats)})
