@@ -14,9 +14,12 @@ Sampling. Scenario ``i`` (i = 0 .. M-1) is ``env.reset(seed=seed + i)`` of the v
 once and all seeds stay below the harness's ``TRAINING_SEED_LIMIT`` (evaluation episodes use
 seeds >= 10 000). The exhaustive heuristic planner (``HeuristicPerturbationPlanner``, all N
 candidates through the VO) drives the episode; every ``stride``-th replan (replan 0 is the reset
-state) is one row: the observation the planner saw and its candidate evaluation in the planner's
-own situation (home lane and running-overtake flag of the automaton, i.e. exactly what the
-selector is asked at that replan, mid-manoeuvre states included). Up to ``max_states`` rows per
+state) whose decision depends on overtake feasibility (``PaperPlanner._overtake_wanted``: a
+same-direction front vehicle detected, or a running pass not yet past the overtaken vehicle; in
+the other replans the planner keeps its lane whatever the selector says and time-scales no
+overtaking candidate) is one row: the observation the planner saw and its candidate evaluation
+in the planner's own situation (home lane and running-overtake flag of the automaton, i.e.
+exactly what the selector is asked at that replan, mid-manoeuvre states included). Up to ``max_states`` rows per
 scenario. Labels: class of ``best_overtake`` (admissible by the VO rule, s_res closest to 1, ties
 to the lowest index, and its time scaling (eqs. 8-15) feasible with a collision-free plan), or the
 extra ``none`` label c when no overtaking candidate is feasible; the planner widens a predicted
@@ -118,11 +121,11 @@ def _recording_planner(env: Any) -> Any:
 
     class RecordingPlanner(HeuristicPerturbationPlanner):
         recorded: tuple | None = None
-        time_scale_unneeded = True  # every recorded situation is labelled by time scaling
 
         def _evaluate_situation(self, d, obs, home_lane, running_overtake, *args, **kwargs):  # noqa: ANN001 (planner hook)
             ev = super()._evaluate_situation(d, obs, home_lane, running_overtake, *args, **kwargs)
-            self.recorded = (ev, home_lane, running_overtake, float(self.last_action[0]))
+            wanted = self._overtake_wanted(ev.front, ev.assessment, d, running_overtake)
+            self.recorded = (ev, home_lane, running_overtake, float(self.last_action[0]), wanted)
             return ev
 
     return RecordingPlanner(env)
@@ -132,14 +135,14 @@ def _row(planner: Any, obs: np.ndarray, scenario: int, seed: int, env_id: str, s
     from planners.primitives import OVERTAKE
     from planners.selector import family_context, overtake_feasible
 
-    ev, home_lane, running, a0 = planner.recorded
+    ev, home_lane, running, a0, _ = planner.recorded
     d = planner.layout.decode(obs)
     v_front = float(d.velocity[d.present][ev.front]) if ev.front is not None else float("nan")
     s_over = ev.s_res[1:]
     if not np.all(ev.family.kind[1:] == OVERTAKE):
         raise RuntimeError("candidate family layout changed: expected lane keeping at 0, then P*Q overtaking")
     time_status = ev.time_feasible[1:]  # 1 / 0 time scaling feasible or not, -1 not time-scaled
-    ok = overtake_feasible(s_over, ev.nominal_speed, v_front, planner.config) & (time_status != 0)
+    ok = overtake_feasible(s_over, ev.nominal_speed, v_front, planner.config, running) & (time_status != 0)
     dist = np.where(ok & ~np.isnan(s_over), np.abs(s_over - 1.0), np.inf)
     best = int(np.argmin(dist)) if np.isfinite(dist).any() else -1
     if best != (-1 if ev.best_overtake is None else ev.best_overtake - 1):
@@ -181,7 +184,7 @@ def rollout_rows(scenario: int, seed: int, env_id: str, stride: int, max_states:
     while True:
         action, _ = planner.predict(obs)
         if planner.last_info["replanned"]:
-            if replan % stride == 0 and len(rows) < max_states:
+            if replan % stride == 0 and len(rows) < max_states and planner.recorded[-1]:
                 rows.append(_row(planner, obs, scenario, seed, env_id, step, replan))
             replan += 1
         obs, _, terminated, truncated, info = env.step(action)

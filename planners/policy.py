@@ -173,6 +173,20 @@ class CandidateEvaluation:
         return self.best_overtake is not None
 
 
+def overtake_admissible(s_res: np.ndarray, nominal_speed: float | np.ndarray, front_speed: float | np.ndarray,
+                        config: PlannerConfig, running_overtake: bool = False) -> np.ndarray:
+    """The overtaking rule on VO scales (III-D), shape of ``s_res`` ((N,) or (M, N) with (M,) speeds):
+    ``s_res >= overtake_min_scale`` and ``s_res * v_nom >= v_front + gain``, gain
+    ``min_passing_speed_gain`` to start a pass and ``running_passing_speed_gain`` to continue one
+    (hysteresis); a NaN front speed means no vehicle to pass."""
+    s = np.asarray(s_res, dtype=float)
+    v_nom = np.asarray(nominal_speed, dtype=float)[..., None]
+    v_front = np.asarray(front_speed, dtype=float)[..., None]
+    gain = config.running_passing_speed_gain if running_overtake else config.min_passing_speed_gain
+    with np.errstate(invalid="ignore"):
+        return (s >= config.overtake_min_scale) & (np.isnan(v_front) | (s * v_nom >= v_front + gain))
+
+
 def ellipse_semi_axes(position_sigma: float, k_sigma: float) -> np.ndarray:
     """Semi-axes [m] of the ellipse enclosing the 10 m x 4 m Minkowski sum of two vehicles, inflated by k sigma (III-D)."""
     base = np.array([VEHICLE_LENGTH, VEHICLE_WIDTH]) * math.sqrt(2.0)
@@ -551,11 +565,8 @@ class PaperPlanner:
             if not np.isfinite(s_res[family.kind == OVERTAKE]).any():  # nothing at that speed: keep pass 1
                 family, searched, s_res, v_nom = first
         overtaking = searched[family.kind[searched] == OVERTAKE]
-        ok = s_res[overtaking] >= cfg.overtake_min_scale
-        if front is not None:
-            gain = cfg.running_passing_speed_gain if running_overtake else cfg.min_passing_speed_gain
-            ok &= s_res[overtaking] * v_nom >= vel[front, 0] + gain
-        admissible = overtaking[ok]
+        v_front = math.nan if front is None else float(vel[front, 0])
+        admissible = overtaking[overtake_admissible(s_res[overtaking], v_nom, v_front, cfg, running_overtake)]
         ranking = admissible[preference_order(s_res[admissible])]
         if not (self.time_scale_unneeded or self._overtake_wanted(front, assessment, d, running_overtake)):
             ranking = ranking[:0]  # the decision does not depend on it: no SCP solve (time_feasible stays -1)

@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from planners.policy import PaperPlanner, PlannerConfig
+from planners.policy import PaperPlanner, PlannerConfig, overtake_admissible
 from planners.primitives import OVERTAKE, CandidateSet, PrimitiveConfig, class_members, n_classes
 
 __all__ = [
@@ -167,16 +167,14 @@ class ClassLayout:
 
 
 def overtake_feasible(s_res: np.ndarray, nominal_speed: float | np.ndarray, front_speed: float | np.ndarray,
-                      config: PlannerConfig) -> np.ndarray:
-    """Feasible overtaking candidates (M, N) by the planner's rule: s_res >= overtake_min_scale and
-    s_res * v_nom >= v_front + min_passing_speed_gain (III-D; NaN front speed = no vehicle to pass)."""
-    s = np.asarray(s_res, dtype=float)
-    v_nom = np.asarray(nominal_speed, dtype=float)[..., None]
-    v_front = np.asarray(front_speed, dtype=float)[..., None]
-    with np.errstate(invalid="ignore"):
-        ok = s >= config.overtake_min_scale
-        fast_enough = np.isnan(v_front) | (s * v_nom >= v_front + config.min_passing_speed_gain)
-    return ok & fast_enough
+                      config: PlannerConfig, running_overtake: bool | np.ndarray = False) -> np.ndarray:
+    """Feasible overtaking candidates (M, N) by the planner's rule (:func:`planners.policy.overtake_admissible`;
+    ``running_overtake`` per row selects the continuing pass's speed margin)."""
+    running = np.asarray(running_overtake, dtype=bool)
+    if running.ndim == 0:
+        return overtake_admissible(s_res, nominal_speed, front_speed, config, bool(running))
+    return np.where(running[:, None], overtake_admissible(s_res, nominal_speed, front_speed, config, True),
+                    overtake_admissible(s_res, nominal_speed, front_speed, config, False))
 
 
 def _best_index(s_res: np.ndarray, feasible: np.ndarray) -> np.ndarray:

@@ -313,3 +313,18 @@ def test_follow_gap_preview_and_prompt_return_complete_the_pass(env_id, seed):
     env = gym.make(env_id)
     info, states, _ = _episode(env, HeuristicPerturbationPlanner(env), seed=seed)
     assert info["is_success"] and not info["crashed"]
+
+
+def test_no_overtaking_time_scaling_when_the_decision_does_not_depend_on_it():
+    """A slow car far ahead (not yet detected, FOLLOW-LANE whatever is feasible): the closed-loop
+    replan time-scales only the executed lane keeping, while evaluate_candidates (and the data set's
+    recording planner) still time-scale the admissible overtaking candidates (_overtake_wanted)."""
+    env = gym.make("overtake-v0")
+    scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 14.0}, "vehicles": [{"lane": 1, "x": 190.0, "speed": 6.0}]}
+    obs, _ = env.reset(seed=0, options={"scenario": scenario})
+    planner = HeuristicPerturbationPlanner(env)
+    ev = planner.evaluate_candidates(obs)
+    assert ev.feasible and (ev.time_feasible[1:] >= 0).sum() >= 1 and not ev.assessment.front_detected
+    planner.predict(obs)
+    assert planner.last_info["state"] == "SYSTEM-RUN/FOLLOW-LANE" and planner.plan.kind == "lane-keep"
+    assert planner.last_info["time_scalings"] == 1  # the lane-keeping plan only
