@@ -60,7 +60,7 @@ ENV_IDS = ("overtake-v0", "overtake-slowdown-v0", "overtake-dense-v0", "overtake
 TRAINING_SEED_LIMIT = 10_000  # = benchmarks.runner.TRAINING_SEED_LIMIT (evaluation seeds are above)
 DEFAULT_DATA = REPO_ROOT / "results" / "svm" / "dataset.parquet"
 DEFAULT_REPORT = REPO_ROOT / "results" / "svm" / "report.md"
-DEFAULT_CONFIGS = (("paper", 10), ("paper", 5), ("paper+lane", 10), ("lanes", 10), ("lanes", 5))
+DEFAULT_CONFIGS = (("paper", 10), ("paper", 5), ("paper+lane", 10), ("lanes", 10), ("lanes", 5), ("lanes+a0", 10))
 """(feature set, m) fitted by ``train``; ("paper", 10) is the paper's baseline row."""
 SCORE_TOLERANCE = 0.05
 """|s_res - s_res*| within which a searched candidate counts as equivalent to the exhaustive optimum."""
@@ -311,7 +311,8 @@ def design(df: Any, feature_set: str, n: int) -> np.ndarray:
 
     paper = df[[f"f{k}" for k in range(4 * n + 1)]].to_numpy(dtype=float)
     ctx = df[[f"ctx{k}" for k in range(3)]].to_numpy(dtype=float)
-    return selector_features(paper, ctx, feature_set, _max_distance())
+    a0 = df["a0"].to_numpy(dtype=float) if "a0" in df else None
+    return selector_features(paper, ctx, feature_set, _max_distance(), a0)
 
 
 def candidate_table(df: Any, layout: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -491,7 +491,7 @@ class PaperPlanner:
         selector = self.selector
         if not hasattr(selector, "widen_to"):
             return self._evaluate_sides(d, obs, home_lane, running_overtake, pass_lane)
-        selector.begin()
+        selector.begin(acceleration=float(self.last_action[0]))
         ev = self._evaluate_sides(d, obs, home_lane, running_overtake, pass_lane)
         while (not ev.feasible and selector.level + 1 < selector.levels
                and self._widening_can_help(ev, d) and self._overtake_wanted(ev.front, ev.assessment, d, running_overtake)):

@@ -77,13 +77,15 @@ DEFAULT_MODEL_PATH = DATA_DIR / "svm_selector.joblib"
 MODEL_FORMAT = "rbf-svm-ovo-arrays/1"
 """Version tag of the stored arrays (see :meth:`RbfSvm.to_arrays`)."""
 
-FEATURE_SETS = ("paper", "paper+lane", "lanes")
+FEATURE_SETS = ("paper", "paper+lane", "lanes", "lanes+a0")
 """``paper``: the 4n+1 values of III-B. ``paper+lane``: those plus the ego's lateral offset from
 the home lane, the side of the passing lane and the ego's course, read from the candidate family
 (the paper's relative positions do not say which lane the ego is in, which matters mid-manoeuvre).
 ``lanes``: the same information re-sorted by lane (:func:`lane_features`): nearest vehicle ahead
 and behind in the home lane and in the passing lane (plus the second one ahead there, which
-cuts the passing window), each as gap and speed relative to the ego, with V_0 and the context."""
+cuts the passing window), each as gap and speed relative to the ego, with V_0 and the context.
+``lanes+a0``: ``lanes`` plus the ego's last commanded acceleration, where the time scaling starts
+(eq. 13's a0): whether a candidate's time scaling is feasible, hence the label, depends on it."""
 N_CONTEXT = 3
 """Length of :func:`family_context`."""
 N_LANE_FEATURES = 4 + 2 * 5
@@ -254,15 +256,17 @@ def lane_features(paper_features: np.ndarray, context: np.ndarray, max_distance:
 
 def feature_count(feature_set: str, n: int) -> int:
     """Classifier input size F of ``feature_set`` for n observed vehicles."""
-    sizes = {"paper": 4 * n + 1, "paper+lane": 4 * n + 1 + N_CONTEXT, "lanes": N_LANE_FEATURES}
+    sizes = {"paper": 4 * n + 1, "paper+lane": 4 * n + 1 + N_CONTEXT, "lanes": N_LANE_FEATURES,
+             "lanes+a0": N_LANE_FEATURES + 1}
     if feature_set not in sizes:
         raise ValueError(f"feature_set must be one of {FEATURE_SETS}, got {feature_set!r}")
     return sizes[feature_set]
 
 
 def selector_features(paper_features: np.ndarray, context: np.ndarray | None, feature_set: str,
-                      max_distance: float = 150.0) -> np.ndarray:
-    """The classifier input (k, F) for ``feature_set`` from paper features (k, 4n+1) and family context (k, 3)."""
+                      max_distance: float = 150.0, acceleration: np.ndarray | float | None = None) -> np.ndarray:
+    """The classifier input (k, F) for ``feature_set`` from paper features (k, 4n+1), family context
+    (k, 3) and, for ``lanes+a0``, the ego's last commanded acceleration (k,) [m/s^2]."""
     if feature_set not in FEATURE_SETS:
         raise ValueError(f"feature_set must be one of {FEATURE_SETS}, got {feature_set!r}")
     x = np.atleast_2d(np.asarray(paper_features, dtype=float))
@@ -275,6 +279,11 @@ def selector_features(paper_features: np.ndarray, context: np.ndarray | None, fe
         raise ValueError(f"context must have shape ({x.shape[0]}, {N_CONTEXT}), got {ctx.shape}")
     if feature_set == "lanes":
         return lane_features(x, ctx, max_distance)
+    if feature_set == "lanes+a0":
+        if acceleration is None:
+            raise ValueError("feature_set 'lanes+a0' needs the ego acceleration")
+        a0 = np.broadcast_to(np.asarray(acceleration, dtype=float).reshape(-1, 1), (x.shape[0], 1))
+        return np.concatenate([lane_features(x, ctx, max_distance), a0], axis=1)
     return np.concatenate([x, ctx], axis=1)
 
 
@@ -428,6 +437,7 @@ class SvmPrimitiveSelector:
         self.level = 0
         self._class_tiers = [layout.tiers(k) for k in range(layout.c)]
         self.label: int | None = None  # label predicted for the last features
+        self.acceleration = 0.0  # [m/s^2] the ego's last commanded acceleration (set by begin)
         # Predictions of the current replan, keyed by the input bytes: the two nominal-speed passes
         # (and, on a 3-lane road, the two passing sides) of one replan classify each input once.
         self._cache: dict[bytes, tuple[int, list[np.ndarray]]] = {}
@@ -483,7 +493,7 @@ class SvmPrimitiveSelector:
         """The classifier input (1, F) for one call."""
         context = family_context(family) if self.feature_set != "paper" else None
         return selector_features(paper_features, None if context is None else context[None], self.feature_set,
-                                 float(self.metadata.get("max_distance", 150.0)))
+                                 float(self.metadata.get("max_distance", 150.0)), self.acceleration)
 
     def tiers_for(self, ranking: np.ndarray) -> list[np.ndarray]:
         """Widening tiers (family indices) for a best-first class ranking (III-C)."""
@@ -505,10 +515,12 @@ class SvmPrimitiveSelector:
         self.label = hit[0]
         return hit[1]
 
-    def begin(self) -> None:
-        """Start a replan: forget cached predictions and search the predicted class (level 0)."""
+    def begin(self, acceleration: float = 0.0) -> None:
+        """Start a replan: forget cached predictions and search the predicted class (level 0);
+        ``acceleration`` is the ego's last commanded one (input of the ``lanes+a0`` features)."""
         self._cache.clear()
         self.level = 0
+        self.acceleration = float(acceleration)
 
     @property
     def levels(self) -> int:

@@ -355,3 +355,35 @@ def test_paper_planner_loads_the_shipped_selector_by_default():
         PaperPlanner(env, selector=3)
     with pytest.raises(ValueError, match="'svm'"):
         PaperPlanner(env, selector="knn")
+
+
+def test_lanes_a0_features_carry_the_planners_last_acceleration():
+    """'lanes+a0' = the lane-sorted features plus the ego's last commanded acceleration (eq. 13's
+    a0), which the planner hands to the selector at the start of every replan (begin)."""
+    from planners.selector import N_LANE_FEATURES, lane_features, selector_features
+
+    env = gym.make("overtake-v0")
+    obs, _ = env.reset(seed=3)
+    planner = HeuristicPerturbationPlanner(env)
+    paper = planner.layout.paper_features(obs)[None]
+    ctx = np.array([[0.3, -4.0, 0.01]])
+    x = selector_features(paper, ctx, "lanes+a0", acceleration=-1.25)
+    assert x.shape == (1, N_LANE_FEATURES + 1) and feature_count("lanes+a0", 6) == N_LANE_FEATURES + 1
+    np.testing.assert_array_equal(x[:, :-1], lane_features(paper, ctx))
+    assert x[0, -1] == -1.25
+    with pytest.raises(ValueError, match="acceleration"):
+        selector_features(paper, ctx, "lanes+a0")
+
+    seen = []
+    selector = SvmPrimitiveSelector(constant_model(3, 8, N_LANE_FEATURES + 1), ClassLayout(), "lanes+a0")
+    original = selector.classify
+
+    def spy(inputs):
+        seen.append(float(inputs[0, -1]))
+        return original(inputs)
+
+    selector.classify = spy
+    planner = SvmPaperPlanner(env, selector=selector)
+    planner.last_action = np.array([1.5, 0.0])
+    planner.predict(obs)
+    assert seen and set(seen) == {1.5}
