@@ -550,7 +550,7 @@ def _write_report(path: Path, out: dict) -> None:
         "sorted by distance); `paper+lane` = that plus the ego's offset from the home lane, the passing side and "
         "the course, read from the candidate family; `lanes` = the same information re-sorted by lane: nearest "
         "vehicle ahead/behind in the home lane and in the passing lane (+ second ahead there), gap and speed "
-        "relative to the ego, V_0 and the context (14 values). Classes: m adjacent candidates (m = Q = 10: one "
+        "relative to the ego, V_0 and the context (14 values); `lanes+a0` = `lanes` plus the ego's last commanded acceleration, where the time scaling starts (eq. 13). Classes: m adjacent candidates (m = Q = 10: one "
         "lateral offset of the pass leg with all 10 lane-change lengths, c = 8; m = 5: c = 16) + `none`.",
         "",
         "| features | m | c | C | gamma | SVs | cv acc | train top-1 | test top-1 | top-3 | eq(class) | "
