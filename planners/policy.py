@@ -766,10 +766,16 @@ class PaperPlanner:
         """(k, 2) path of the SLOW-DOWN fallback: back to the home lane along the first third of the
         lane-keeping candidate's length (:func:`planners.primitives.lane_keeping_candidate`), more
         gently than the candidate itself, so braking beside a vehicle in the home lane drops back
-        behind it before the path re-enters that lane."""
+        behind it before the path re-enters that lane; while such a vehicle is alongside (within
+        ``L + pass_margin``) and the ego is out of the home lane, the path holds the ego's lateral
+        position instead."""
         ego = self._ego_state(d)
         length = float(family.control_points[0, -1, -1, 0] - ego.x)
         y_home = LANE_WIDTH * (self.home_lane or 0)
+        pos, _ = self._traffic(d)
+        beside = (np.abs(pos[:, 1] - y_home) < LANE_WIDTH / 2) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
+        if beside.any() and abs(d.ego_lateral - y_home) > LANE_WIDTH / 2:
+            y_home = d.ego_lateral  # a home-lane vehicle alongside: hold the lateral position while braking behind it
         return lane_keeping_candidate(ego, y_home, max(length, 1.0)).derivatives(self._u_out, 0)[0][0]
 
     def _lane_mask(self, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:

@@ -328,3 +328,12 @@ def test_no_overtaking_time_scaling_when_the_decision_does_not_depend_on_it():
     planner.predict(obs)
     assert planner.last_info["state"] == "SYSTEM-RUN/FOLLOW-LANE" and planner.plan.kind == "lane-keep"
     assert planner.last_info["time_scalings"] == 1  # the lane-keeping plan only
+
+
+def test_fallback_beside_the_overtaken_vehicle_holds_its_lateral_position():
+    """overtake-twoway-v0 seed 10055 (SVM planner): oncoming traffic seen mid-pass, the SLOW-DOWN
+    fallback braked beside the overtaken car while its path steered back into that car's lane and
+    collided; the fallback path now holds the lateral position while a home-lane vehicle is alongside."""
+    env = gym.make("overtake-twoway-v0")
+    info, states, _ = _episode(env, PaperPlanner(env), seed=10055)
+    assert info["is_success"] and not info["crashed"]
