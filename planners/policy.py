@@ -282,7 +282,9 @@ class PaperPlanner:
 
     time_scale_unneeded = False
     """Time-scale the admissible overtaking candidates even when this cycle's decision does not
-    depend on them (:meth:`_overtake_wanted`): for labelling data and :meth:`evaluate_candidates`."""
+    depend on them (:meth:`_overtake_wanted`), as :meth:`evaluate_candidates` does. A skipped
+    cycle counts as "no feasible overtake"; the only decision that reads it then is the
+    SYSTEM-STOP guard with an oncoming front vehicle closer than 2 m (the safe side)."""
 
     def __init__(self, env: Any = None, config: PlannerConfig | None = None, selector: Selector | str | None = "svm",
                  model_path: Any = None) -> None:
@@ -765,7 +767,7 @@ class PaperPlanner:
     def _fallback_path(self, family: CandidateSet, d: DecodedObservation) -> np.ndarray:
         """(k, 2) path of the SLOW-DOWN fallback: back to the home lane along the first third of the
         lane-keeping candidate's length (:func:`planners.primitives.lane_keeping_candidate`), more
-        gently than the candidate itself, so braking beside a vehicle in the home lane drops back
+        gently than the candidate itself outside a running pass, so braking beside a vehicle in the home lane drops back
         behind it before the path re-enters that lane; while such a vehicle is alongside (within
         ``L + pass_margin``) and the ego is out of the home lane, the path holds the ego's lateral
         position instead."""

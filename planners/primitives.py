@@ -75,10 +75,11 @@ __all__ = [
 ]
 
 LANE_KEEP = 0
+"""``CandidateSet.kind`` of the lane-keeping (and slow-down) candidate."""
 LANE_KEEP_RETURN_TIME = 4.0
 """[s] with ``prompt_return`` the lane-keeping candidate of :func:`candidate_family` is back at
-the lane centre after this time at the ego speed (at most the longest lane-change length)."""
-"""``CandidateSet.kind`` of the lane-keeping (and slow-down) candidate."""
+the lane centre after this time at the ego speed (at least half the shortest, at most the
+longest lane-change length)."""
 OVERTAKE = 1
 """``CandidateSet.kind`` of an overtaking candidate."""
 
@@ -667,8 +668,9 @@ def candidate_family(
     """Lane keeping (index 0) + the N overtaking candidates back to ``y_lane`` (j -> j + 1); section III-A.
 
     The lane-keeping candidate reaches ``y_lane`` after a third of its length, or with
-    ``prompt_return`` after ``LANE_KEEP_RETURN_TIME`` at the ego speed (at most the longest lane
-    change), however long the pass leg is.
+    ``prompt_return`` after ``LANE_KEEP_RETURN_TIME`` at the ego speed (at least half the shortest
+    lane change, so a near-standstill start-up gets a drivable curve; at most the longest),
+    however long the pass leg is.
     """
     _check_ego(ego)
     y_lane = _check_finite(y_lane, "y_lane")
@@ -680,8 +682,9 @@ def candidate_family(
     if keep is None:
         keep = 2.0 * config.lane_change_length_range[1] + pass_length
     reach = None
-    if prompt_return:  # within LANE_KEEP_RETURN_TIME at the ego speed, at most the longest lane change
-        reach = min(max(LANE_KEEP_RETURN_TIME * ego.speed, 1.0), config.lane_change_length_range[1])
+    if prompt_return:  # within LANE_KEEP_RETURN_TIME at the ego speed, within [lc_min / 2, lc_max]
+        lc_min, lc_max = config.lane_change_length_range
+        reach = min(max(LANE_KEEP_RETURN_TIME * ego.speed, 0.5 * lc_min), lc_max)
     keep_x, keep_y = _lane_keeping_joints(ego, y_lane, float(keep), reach=reach)
     over_x, over_y, p_idx, q_idx = _overtaking_joints(ego, y_pass, y_lane, pass_length, config)
     # One spline build for the whole family: cheaper than building two sets and concatenating.
