@@ -174,15 +174,16 @@ class CandidateEvaluation:
 
 
 def overtake_admissible(s_res: np.ndarray, nominal_speed: float | np.ndarray, front_speed: float | np.ndarray,
-                        config: PlannerConfig, running_overtake: bool = False) -> np.ndarray:
-    """The overtaking rule on VO scales (III-D), shape of ``s_res`` ((N,) or (M, N) with (M,) speeds):
-    ``s_res >= overtake_min_scale`` and ``s_res * v_nom >= v_front + gain``, gain
+                        config: PlannerConfig, running_overtake: bool | np.ndarray = False) -> np.ndarray:
+    """The overtaking rule on VO scales (III-D), shape of ``s_res`` ((N,) or (M, N) with (M,) speeds
+    and running flags): ``s_res >= overtake_min_scale`` and ``s_res * v_nom >= v_front + gain``, gain
     ``min_passing_speed_gain`` to start a pass and ``running_passing_speed_gain`` to continue one
     (hysteresis); a NaN front speed means no vehicle to pass."""
     s = np.asarray(s_res, dtype=float)
     v_nom = np.asarray(nominal_speed, dtype=float)[..., None]
     v_front = np.asarray(front_speed, dtype=float)[..., None]
-    gain = config.running_passing_speed_gain if running_overtake else config.min_passing_speed_gain
+    running = np.asarray(running_overtake, dtype=bool)[..., None]
+    gain = np.where(running, config.running_passing_speed_gain, config.min_passing_speed_gain)
     with np.errstate(invalid="ignore"):
         return (s >= config.overtake_min_scale) & (np.isnan(v_front) | (s * v_nom >= v_front + gain))
 
@@ -757,14 +758,14 @@ class PaperPlanner:
             self.creeps += int(creep)
             return Plan(traj, int(choice), kind, s, s_res, searched, family)
         self.fallbacks += 1
-        keep = self._fallback_path(family, d)
+        keep = self._fallback_path(family, d, pos)
         v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
         v_end = max(v_end, self._follower_speed(d, pos, vel))
         decel = self._required_deceleration(d, pos, vel)
         traj = braking_trajectory(keep, v0, a0, decel, v_end)
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
 
-    def _fallback_path(self, family: CandidateSet, d: DecodedObservation) -> np.ndarray:
+    def _fallback_path(self, family: CandidateSet, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
         """(k, 2) path of the SLOW-DOWN fallback: back to the home lane along the first third of the
         lane-keeping candidate's length (:func:`planners.primitives.lane_keeping_candidate`), more
         gently than the candidate itself outside a running pass, so braking beside a vehicle in the home lane drops back
@@ -774,7 +775,6 @@ class PaperPlanner:
         ego = self._ego_state(d)
         length = float(family.control_points[0, -1, -1, 0] - ego.x)
         y_home = LANE_WIDTH * (self.home_lane or 0)
-        pos, _ = self._traffic(d)
         beside = (np.abs(pos[:, 1] - y_home) < LANE_WIDTH / 2) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
         if beside.any() and abs(d.ego_lateral - y_home) > LANE_WIDTH / 2:
             y_home = d.ego_lateral  # a home-lane vehicle alongside: hold the lateral position while braking behind it

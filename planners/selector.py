@@ -172,11 +172,7 @@ def overtake_feasible(s_res: np.ndarray, nominal_speed: float | np.ndarray, fron
                       config: PlannerConfig, running_overtake: bool | np.ndarray = False) -> np.ndarray:
     """Feasible overtaking candidates (M, N) by the planner's rule (:func:`planners.policy.overtake_admissible`;
     ``running_overtake`` per row selects the continuing pass's speed margin)."""
-    running = np.asarray(running_overtake, dtype=bool)
-    if running.ndim == 0:
-        return overtake_admissible(s_res, nominal_speed, front_speed, config, bool(running))
-    return np.where(running[:, None], overtake_admissible(s_res, nominal_speed, front_speed, config, True),
-                    overtake_admissible(s_res, nominal_speed, front_speed, config, False))
+    return overtake_admissible(s_res, nominal_speed, front_speed, config, running_overtake)
 
 
 def _best_index(s_res: np.ndarray, feasible: np.ndarray) -> np.ndarray:
