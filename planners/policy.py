@@ -115,6 +115,7 @@ class PlannerConfig:
     follow_time_headway: float = 1.5  # [s] SLOW-DOWN follows the front vehicle at s0 + this x its speed (bumper gap)
     follow_relaxation: float = 2.0  # [s] a gap error closes at gap error / this (relative speed of the follow speed)
     lane_keep_preview: float = 4.0  # [s] the VO judges the lane-keeping candidate on its samples this far ahead
+    slot_horizon: float = 20.0  # [s] a return gap that closes (next vehicle slower) must still be long enough this much later
     time_scale_all: bool = False  # time-scale every admissible candidate before choosing (the paper's search, Table I)
     primitives: PrimitiveConfig = field(default_factory=PrimitiveConfig)
     vo: VelocityObstacleConfig = field(default_factory=lambda: VelocityObstacleConfig(s_min=0.0, s_max=1.5, horizon=2.5))
@@ -126,7 +127,7 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         for name, lo, hi in (
             ("desired_speed", 0.5, 40.0), ("replan_period", 0.01, 10.0), ("overtake_min_scale", 0.0, 2.0),
-            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("running_passing_speed_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0), ("plan_check_horizon", 0.0, 60.0), ("lane_keep_preview", 0.0, 60.0), ("follow_time_headway", 0.0, 10.0), ("follow_relaxation", 0.1, 60.0), ("creep_speed", 0.0, 10.0), ("creep_acceleration", 0.1, 10.0),
+            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("running_passing_speed_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0), ("plan_check_horizon", 0.0, 60.0), ("lane_keep_preview", 0.0, 60.0), ("slot_horizon", 0.0, math.inf), ("follow_time_headway", 0.0, 10.0), ("follow_relaxation", 0.1, 60.0), ("creep_speed", 0.0, 10.0), ("creep_acceleration", 0.1, 10.0),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
@@ -201,13 +202,16 @@ def candidate_scales(
     semi_axes: np.ndarray,
     speed: float,
     config: PlannerConfig,
+    preview_only: np.ndarray | None = None,
 ) -> np.ndarray:
     """s_res (N,) of every candidate against constant-velocity traffic (eqs. 2-5, section III-D).
 
     Samples the candidates at ``speed`` (nominal timing), predicts the traffic at the same
     times, scales both by the ellipse ``semi_axes`` (so R = 1), drops each vehicle's samples
     from its first nominal conflict on (see module docstring) and intersects the admissible
-    scales over vehicles and samples.
+    scales over vehicles and samples. The lane-keeping candidate, and every candidate against
+    the vehicles flagged in ``preview_only`` (n,), are judged on the samples of their first
+    ``lane_keep_preview`` seconds only.
     """
     timing = family.nominal_timing(speed, config.vo_samples)
     if len(traffic_position) == 0:
@@ -223,7 +227,10 @@ def candidate_scales(
     # Lane keeping is judged on its first lane_keep_preview seconds only: replanning revisits the
     # rest, and a slower car far ahead must not hold the ego at its speed from afar (it would
     # never come close enough for the Situation Assessment to detect it and overtake).
-    beyond = (family.kind == LANE_KEEP)[:, None, None] & (timing.t > config.lane_keep_preview)[:, None, :]
+    preview = (family.kind == LANE_KEEP)[:, None, None]
+    if preview_only is not None:
+        preview = preview | np.asarray(preview_only, dtype=bool)[None, :, None]
+    beyond = preview & (timing.t > config.lane_keep_preview)[:, None, :]
     dropped = dropped | beyond
     lo = np.where(dropped, np.inf, lo)
     hi = np.where(dropped, -np.inf, hi)
@@ -613,7 +620,8 @@ class PaperPlanner:
                                   prompt_return=not running_overtake)
         searched = self._searched(obs, family)
         s_res = np.full(len(family), np.nan)
-        s_res[searched] = candidate_scales(family.subset(searched), pos, vel, self.semi_axes, v_nom, self.config)
+        s_res[searched] = candidate_scales(family.subset(searched), pos, vel, self.semi_axes, v_nom, self.config,
+                                           preview_only=self._beyond_platoon(front, pos, vel, home_y))
         if not math.isfinite(pass_length):  # the front vehicle is not slower: nothing to overtake
             s_res[family.kind == OVERTAKE] = np.nan
         return family, searched, s_res
@@ -649,6 +657,18 @@ class PaperPlanner:
             return None
         return self._platoon_end(int(np.argmin(np.where(ok, pos[:, 0], np.inf))), pos, vel, in_lane)
 
+    @staticmethod
+    def _beyond_platoon(front: int | None, pos: np.ndarray, vel: np.ndarray, home_y: float) -> np.ndarray:
+        """(n,) the same-direction home-lane vehicles ahead of the overtaken platoon's last vehicle
+        ``front``. The pass returns into the gap before them (:meth:`_platoon_end` checked it
+        holds the following distance), after which the ego follows them as lane keeping does: the
+        VO judges them on the preview only, not on the nominal timing of the return leg driving
+        into them at cruise speed (which held every pass behind a slow platoon at their speed)."""
+        if front is None or len(pos) == 0:
+            return np.zeros(len(pos), dtype=bool)
+        in_lane = (np.abs(pos[:, 1] - home_y) < LANE_WIDTH / 2) & (vel[:, 0] >= 0.0)
+        return in_lane & (pos[:, 0] > pos[front, 0])
+
     def _platoon_end(self, first: int, pos: np.ndarray, vel: np.ndarray, in_lane: np.ndarray) -> int:
         """The last vehicle of the home-lane platoon starting at ``first``: the ego may return to the
         home lane only into a gap it fits, ``pass_margin`` ahead of the vehicle just passed and
@@ -663,7 +683,9 @@ class PaperPlanner:
                 return last
             k = int(np.argmin(np.where(nxt, pos[:, 0], np.inf)))
             slot = VEHICLE_LENGTH + self.config.pass_margin + cfg.standstill_distance + cfg.time_headway * max(vel[k, 0], 0.0)
-            if pos[k, 0] - pos[last, 0] - VEHICLE_LENGTH >= slot + VEHICLE_LENGTH:
+            closing = max(vel[last, 0] - vel[k, 0], 0.0)
+            shrink = closing * self.config.slot_horizon if closing > 0.0 else 0.0
+            if pos[k, 0] - pos[last, 0] - VEHICLE_LENGTH - shrink >= slot + VEHICLE_LENGTH:
                 return last
             last = k
 
@@ -777,7 +799,9 @@ class PaperPlanner:
         y_home = LANE_WIDTH * (self.home_lane or 0)
         beside = (np.abs(pos[:, 1] - y_home) < LANE_WIDTH / 2) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
         if beside.any() and abs(d.ego_lateral - y_home) > LANE_WIDTH / 2:
-            y_home = d.ego_lateral  # a home-lane vehicle alongside: hold the lateral position while braking behind it
+            # A home-lane vehicle alongside: hold the lane the ego is in while braking behind it
+            # (its centre, not the lateral position: that re-anchored each replan and drifted in).
+            y_home = LANE_WIDTH * float(np.clip(round(d.ego_lateral / LANE_WIDTH), 0, self.lanes_count - 1))
         return lane_keeping_candidate(ego, y_home, max(length, 1.0)).derivatives(self._u_out, 0)[0][0]
 
     def _lane_mask(self, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
