@@ -70,6 +70,7 @@ from planners.primitives import (
     bicycle_course_curvature,
     candidate_family,
     lane_keeping_candidate,
+    prompt_return_reach,
 )
 from planners.time_scaling import TimeScaler, TimeScalingConfig, TimeScalingLimits
 from planners.tracker import TrackerConfig, track
@@ -187,6 +188,11 @@ def overtake_admissible(s_res: np.ndarray, nominal_speed: float | np.ndarray, fr
     gain = np.where(running, config.running_passing_speed_gain, config.min_passing_speed_gain)
     with np.errstate(invalid="ignore"):
         return (s >= config.overtake_min_scale) & (np.isnan(v_front) | (s * v_nom >= v_front + gain))
+
+
+def _in_lane(pos: np.ndarray, y: float) -> np.ndarray:
+    """(n,) the vehicles at ``pos`` (n, 2) whose centre lies in the lane around lateral ``y``."""
+    return np.abs(pos[:, 1] - y) < LANE_WIDTH / 2
 
 
 def ellipse_semi_axes(position_sigma: float, k_sigma: float) -> np.ndarray:
@@ -538,11 +544,23 @@ class PaperPlanner:
 
     def _evaluate_sides(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
                         running_overtake: bool, pass_lane: int | None = None) -> CandidateEvaluation:
-        """Evaluate the candidates towards ``pass_lane`` (or each adjacent lane, left first) and keep the best side."""
-        lanes = [pass_lane] if pass_lane is not None else [
-            lane for lane in (home_lane - 1, home_lane + 1) if 0 <= lane < self.lanes_count]
+        """Evaluate the candidates towards ``pass_lane``, or each adjacent lane (left first) and, when
+        neither holds a feasible pass, the lanes two over (a pass across a blocked adjacent lane on
+        three or more lanes); keep the best side."""
+        if pass_lane is not None:
+            return self._best_side(d, obs, home_lane, [pass_lane], running_overtake)
+        best = self._best_side(d, obs, home_lane, [home_lane - 1, home_lane + 1], running_overtake)
+        if best is not None and not best.feasible and self._overtake_wanted(best.front, best.assessment, d, running_overtake):
+            far = self._best_side(d, obs, home_lane, [home_lane - 2, home_lane + 2], running_overtake)
+            if far is not None and far.feasible:
+                best = far
+        return best
+
+    def _best_side(self, d: DecodedObservation, obs: np.ndarray, home_lane: int, lanes: list[int],
+                   running_overtake: bool) -> CandidateEvaluation | None:
+        """The best evaluation over the passing ``lanes`` on the road (feasible first, then s_res closest to 1)."""
         best: CandidateEvaluation | None = None
-        for lane in lanes:
+        for lane in (lane for lane in lanes if 0 <= lane < self.lanes_count):
             ev = self._evaluate_side(d, obs, home_lane, lane, running_overtake)
             if best is None or (ev.feasible and not best.feasible) or (
                 ev.feasible and best.feasible
@@ -651,7 +669,7 @@ class PaperPlanner:
         if len(pos) == 0:
             return None
         lo = -(VEHICLE_LENGTH + 15.0) if include_alongside else 0.0
-        in_lane = (np.abs(pos[:, 1] - home_y) < LANE_WIDTH / 2) & (vel[:, 0] >= 0.0)
+        in_lane = _in_lane(pos, home_y) & (vel[:, 0] >= 0.0)
         ok = in_lane & (pos[:, 0] > lo)
         if not ok.any():
             return None
@@ -666,8 +684,7 @@ class PaperPlanner:
         into them at cruise speed (which held every pass behind a slow platoon at their speed)."""
         if front is None or len(pos) == 0:
             return np.zeros(len(pos), dtype=bool)
-        in_lane = (np.abs(pos[:, 1] - home_y) < LANE_WIDTH / 2) & (vel[:, 0] >= 0.0)
-        return in_lane & (pos[:, 0] > pos[front, 0])
+        return _in_lane(pos, home_y) & (vel[:, 0] >= 0.0) & (pos[:, 0] > pos[front, 0])
 
     def _platoon_end(self, first: int, pos: np.ndarray, vel: np.ndarray, in_lane: np.ndarray) -> int:
         """The last vehicle of the home-lane platoon starting at ``first``: the ego may return to the
@@ -788,27 +805,38 @@ class PaperPlanner:
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
 
     def _fallback_path(self, family: CandidateSet, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
-        """(k, 2) path of the SLOW-DOWN fallback: back to the home lane along the first third of the
-        lane-keeping candidate's length (:func:`planners.primitives.lane_keeping_candidate`), more
-        gently than the candidate itself outside a running pass, so braking beside a vehicle in the home lane drops back
-        behind it before the path re-enters that lane; while such a vehicle is alongside (within
-        ``L + pass_margin``) and the ego is out of the home lane, the path holds the ego's lateral
-        position instead."""
+        """(k, 2) path of the SLOW-DOWN fallback to the lane centre :meth:`_fallback_lane_y`. Into
+        another lane it merges along the first third of the lane-keeping candidate's length
+        (:func:`planners.primitives.lane_keeping_candidate`), more gently than the candidate itself
+        outside a running pass, so braking beside a vehicle in that lane drops back behind it
+        before the path enters the lane; within its own lane it re-centres promptly
+        (:func:`planners.primitives.prompt_return_reach`), so the heading of an aborted lane change
+        does not carry it into the next lane."""
         ego = self._ego_state(d)
-        length = float(family.control_points[0, -1, -1, 0] - ego.x)
-        y_home = LANE_WIDTH * (self.home_lane or 0)
-        beside = (np.abs(pos[:, 1] - y_home) < LANE_WIDTH / 2) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
-        if beside.any() and abs(d.ego_lateral - y_home) > LANE_WIDTH / 2:
-            # A home-lane vehicle alongside: hold the lane the ego is in while braking behind it
-            # (its centre, not the lateral position: that re-anchored each replan and drifted in).
-            y_home = LANE_WIDTH * float(np.clip(round(d.ego_lateral / LANE_WIDTH), 0, self.lanes_count - 1))
-        return lane_keeping_candidate(ego, y_home, max(length, 1.0)).derivatives(self._u_out, 0)[0][0]
+        y_target = self._fallback_lane_y(d, pos)
+        if abs(d.ego_lateral - y_target) <= LANE_WIDTH / 2:
+            length = 3.0 * prompt_return_reach(ego.speed, self.config.primitives)
+        else:
+            length = float(family.control_points[0, -1, -1, 0] - ego.x)
+        return lane_keeping_candidate(ego, y_target, max(length, 1.0)).derivatives(self._u_out, 0)[0][0]
+
+    def _fallback_lane_y(self, d: DecodedObservation, pos: np.ndarray) -> float:
+        """Lane centre [m] the fallback steers to: one lane from the ego's towards the home lane
+        (it never crosses a lane it has not checked, e.g. after a pass two lanes over), or the
+        centre of the ego's own lane while a vehicle is alongside (within ``L + pass_margin``) in
+        that next lane (it brakes behind it first)."""
+        here = int(np.clip(round(d.ego_lateral / LANE_WIDTH), 0, self.lanes_count - 1))
+        home = here if self.home_lane is None else self.home_lane
+        target = here + int(np.sign(home - here))
+        alongside = _in_lane(pos, LANE_WIDTH * target) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
+        if target != here and alongside.any():
+            target = here
+        return LANE_WIDTH * float(target)
 
     def _lane_mask(self, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
         """Traffic in the lanes a fallback drives through: the ego's own lane (by its lateral
-        position) and the home lane its lane-keeping path returns to."""
-        lanes = [d.ego_lateral] + ([] if self.home_lane is None else [LANE_WIDTH * self.home_lane])
-        return np.any([np.abs(pos[:, 1] - y) < LANE_WIDTH / 2 for y in lanes], axis=0)
+        position) and the lane its path steers to (:meth:`_fallback_lane_y`)."""
+        return _in_lane(pos, d.ego_lateral) | _in_lane(pos, self._fallback_lane_y(d, pos))
 
     def _fallback_leader(self, d: DecodedObservation, pos: np.ndarray) -> int | None:
         """Index of the nearest vehicle ahead in the fallback's lanes (:meth:`_lane_mask`), or None."""

@@ -661,6 +661,14 @@ def lane_keeping_candidate(ego: EgoState, y_lane: float, length: float) -> Candi
     return CandidateSet(cp, np.array([LANE_KEEP]), minus, minus)
 
 
+def prompt_return_reach(speed: float, config: PrimitiveConfig) -> float:
+    """Length [m] of a prompt return to a lane centre: ``LANE_KEEP_RETURN_TIME`` at ``speed``, at
+    least half the shortest lane change (a near-standstill start-up gets a drivable curve), at
+    most the longest."""
+    lc_min, lc_max = config.lane_change_length_range
+    return float(min(max(LANE_KEEP_RETURN_TIME * speed, 0.5 * lc_min), lc_max))
+
+
 def candidate_family(
     ego: EgoState, y_lane: float, y_pass: float, pass_length: float, config: PrimitiveConfig,
     prompt_return: bool = False,
@@ -681,10 +689,7 @@ def candidate_family(
     keep = config.lane_keep_length
     if keep is None:
         keep = 2.0 * config.lane_change_length_range[1] + pass_length
-    reach = None
-    if prompt_return:  # within LANE_KEEP_RETURN_TIME at the ego speed, within [lc_min / 2, lc_max]
-        lc_min, lc_max = config.lane_change_length_range
-        reach = min(max(LANE_KEEP_RETURN_TIME * ego.speed, 0.5 * lc_min), lc_max)
+    reach = prompt_return_reach(ego.speed, config) if prompt_return else None
     keep_x, keep_y = _lane_keeping_joints(ego, y_lane, float(keep), reach=reach)
     over_x, over_y, p_idx, q_idx = _overtaking_joints(ego, y_pass, y_lane, pass_length, config)
     # One spline build for the whole family: cheaper than building two sets and concatenating.
