@@ -699,7 +699,7 @@ class PaperPlanner:
             if not nxt.any():
                 return last
             k = int(np.argmin(np.where(nxt, pos[:, 0], np.inf)))
-            slot = VEHICLE_LENGTH + self.config.pass_margin + cfg.standstill_distance + cfg.time_headway * max(vel[k, 0], 0.0)
+            slot = VEHICLE_LENGTH + self.config.pass_margin + cfg.standstill_distance + self.config.follow_time_headway * max(vel[k, 0], 0.0)
             closing = max(vel[last, 0] - vel[k, 0], 0.0)
             shrink = closing * self.config.slot_horizon if closing > 0.0 else 0.0
             if pos[k, 0] - pos[last, 0] - VEHICLE_LENGTH - shrink >= slot + VEHICLE_LENGTH:
