@@ -110,7 +110,7 @@ class PlannerConfig:
     running_passing_speed_gain: float = 1.0  # [m/s] the same margin for continuing a running overtake (hysteresis)
     fallback_deceleration: float = 3.0  # [m/s^2] SLOW-DOWN braking profile when no plan is admissible
     emergency_ttc: float = 1.5  # [s] below this time to collision with nothing admissible: SYSTEM-STOP
-    creep_speed: float = 1.0  # [m/s] below this speed a start-up uses a constant-acceleration profile
+    creep_speed: float = 3.0  # [m/s] below this speed a start-up uses a constant-acceleration profile
     creep_acceleration: float = 1.5  # [m/s^2] acceleration of that start-up profile
     plan_check_horizon: float = 3.0  # [s] the time-scaled plan is checked against the traffic this far ahead
     follow_time_headway: float = 1.5  # [s] SLOW-DOWN follows the front vehicle at s0 + this x its speed (bumper gap)
@@ -814,10 +814,7 @@ class PaperPlanner:
         does not carry it into the next lane."""
         ego = self._ego_state(d)
         y_target = self._fallback_lane_y(d, pos)
-        if abs(d.ego_lateral - y_target) <= LANE_WIDTH / 2:
-            length = 3.0 * prompt_return_reach(ego.speed, self.config.primitives)
-        else:
-            length = float(family.control_points[0, -1, -1, 0] - ego.x)
+        length = 3.0 * prompt_return_reach(ego.speed, self.config.primitives)
         return lane_keeping_candidate(ego, y_target, max(length, 1.0)).derivatives(self._u_out, 0)[0][0]
 
     def _fallback_lane_y(self, d: DecodedObservation, pos: np.ndarray) -> float:
