@@ -247,15 +247,19 @@ def test_aborted_or_squeezed_pass_does_not_collide(env_id, seed):
 
 
 def test_return_gap_too_short_extends_the_pass_to_the_next_vehicle():
-    """_platoon_end: a home-lane gap shorter than pass_margin + s0 + T v_next (+ 2 L) is no place to return to."""
+    """_platoon_end: a home-lane gap shorter than pass_margin + s0 + follow_time_headway v_next (+ 2 L)
+    is no place to return to; when the next vehicle is slower the gap must still hold that after
+    closing for slot_horizon seconds."""
     planner = HeuristicPerturbationPlanner()
-    vel = np.array([[6.0, 0.0], [5.5, 0.0], [5.0, 0.0]])
+    cfg = planner.config
     in_lane = np.ones(3, dtype=bool)
-    slot = 5.0 + planner.config.pass_margin + 5.0 + 3.0 * 5.5  # L + margin + s0 + T v_next
-    short = np.array([[0.0, 0.0], [2 * 5.0 + slot - 1.0, 0.0], [400.0, 0.0]])
-    long = np.array([[0.0, 0.0], [2 * 5.0 + slot + 1.0, 0.0], [400.0, 0.0]])
-    assert planner._platoon_end(0, short, vel, in_lane) == 1
-    assert planner._platoon_end(0, long, vel, in_lane) == 0
+    slot = 5.0 + cfg.pass_margin + cfg.assessment.standstill_distance + cfg.follow_time_headway * 5.5
+    for v_first, shrink in ((5.5, 0.0), (6.0, 0.5 * cfg.slot_horizon)):  # a steady gap, a closing gap
+        vel = np.array([[v_first, 0.0], [5.5, 0.0], [5.0, 0.0]])
+        short = np.array([[0.0, 0.0], [2 * 5.0 + slot + shrink - 1.0, 0.0], [400.0, 0.0]])
+        long = np.array([[0.0, 0.0], [2 * 5.0 + slot + shrink + 1.0, 0.0], [400.0, 0.0]])
+        assert planner._platoon_end(0, short, vel, in_lane) == 1
+        assert planner._platoon_end(0, long, vel, in_lane) == 0
 
 
 def test_slow_down_follow_speed_keeps_the_follow_gap():
