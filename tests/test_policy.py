@@ -341,3 +341,68 @@ def test_fallback_beside_the_overtaken_vehicle_holds_its_lateral_position():
     env = gym.make("overtake-twoway-v0")
     info, states, _ = _episode(env, PaperPlanner(env), seed=10055)
     assert info["is_success"] and not info["crashed"]
+
+
+def test_vo_judges_home_lane_traffic_beyond_the_overtaken_platoon_on_the_preview_only():
+    """candidate_scales(preview_only=...): the nominal timing of a pass's return leg drives at cruise
+    speed into a slow car further up the home lane (beyond the gap it returns to); judged on every
+    sample that car held the whole pass at its speed (dense 10006: aborted). Flagged by
+    _beyond_platoon, it bounds s only within the preview, as for lane keeping."""
+    from planners.policy import candidate_scales
+    from planners.primitives import OVERTAKE, candidate_family
+    from planners.trajectory import EgoState
+
+    planner = HeuristicPerturbationPlanner()
+    cfg = planner.config
+    family = candidate_family(EgoState(x=0.0, y=0.0, heading=0.0, speed=15.0), 0.0, 4.0, 65.0, cfg.primitives)
+    family = family.subset(np.flatnonzero(family.kind == OVERTAKE))
+    pos = np.array([[30.0, 0.0], [110.0, 0.0], [60.0, 4.0]])  # front, a slow car beyond it, a passing-lane car
+    vel = np.array([[6.0, 0.0], [5.5, 0.0], [-10.0, 0.0]])  # the passing-lane car is oncoming
+    beyond = planner._beyond_platoon(0, pos, vel, 0.0)
+    assert beyond.tolist() == [False, True, False]
+    judged = candidate_scales(family, pos[:2], vel[:2], planner.semi_axes, 15.0, cfg)
+    previewed = candidate_scales(family, pos[:2], vel[:2], planner.semi_axes, 15.0, cfg, preview_only=beyond[:2])
+    front_only = candidate_scales(family, pos[:1], vel[:1], planner.semi_axes, 15.0, cfg)
+    assert judged.max() < cfg.overtake_min_scale <= previewed.max()
+    np.testing.assert_allclose(previewed, front_only)  # beyond the 4 s preview: as if it were not there
+
+
+def test_fallback_steers_one_lane_at_a_time_and_holds_beside_a_vehicle():
+    """_fallback_lane_y: two lanes from home (a pass two lanes over) the SLOW-DOWN fallback steers to
+    the next lane only; with a vehicle alongside in that lane it holds the centre of its own lane."""
+    from types import SimpleNamespace
+
+    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
+    planner.home_lane = 0
+    d = SimpleNamespace(ego_lateral=7.4)
+    far = np.array([[40.0, 4.0]])
+    alongside = np.array([[2.0, 4.1]])
+    assert planner._fallback_lane_y(d, far) == 4.0
+    assert planner._fallback_lane_y(d, alongside) == 8.0
+    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=0.9), alongside) == 0.0  # in the home lane
+
+
+@pytest.mark.parametrize("env_id,seed,two_lanes", [
+    ("overtake-dense-v0", 10006, False),  # the return leg's nominal timing drove into a slow car beyond the gap
+    ("overtake-dense-v0", 10003, None),  # a car alongside in the adjacent lane for the first 20 s
+    ("overtake-dense-v0", 10014, True),  # returned into a closing gap and was run into from behind
+    ("overtake-twoway-v0", 10048, False),  # a start-up at 1-2 m/s took 20 s (SCP tie-breaker), time-out
+])
+def test_platoon_preview_two_lane_pass_and_start_up_complete_the_pass(env_id, seed, two_lanes):
+    """Evaluation seeds that timed out before the preview of traffic beyond the platoon, the return
+    gap rules, passes two lanes over and the 3 m/s creep start-up (issue 5)."""
+    env = gym.make(env_id)
+    planner = HeuristicPerturbationPlanner(env)
+    info, states, _ = _episode(env, planner, seed=seed)
+    assert info["is_success"] and not info["crashed"]
+    if two_lanes is not None:
+        assert (abs(planner.pass_lane - planner.home_lane) == 2) == two_lanes
+
+
+@pytest.mark.parametrize("seed", [10016, 10030, 10095])
+def test_fallback_after_a_two_lane_pass_does_not_cross_into_traffic(seed):
+    """overtake-dense-v0 seeds that collided with the first two-lane passes: the SLOW-DOWN fallback
+    steered straight back to the home lane across the middle lane, or drifted into a car alongside."""
+    env = gym.make("overtake-dense-v0")
+    info, _, _ = _episode(env, HeuristicPerturbationPlanner(env), seed=seed)
+    assert not info["crashed"]
