@@ -17,6 +17,15 @@ admissible candidate first, as the paper's heuristic perturbation does (its cost
 Table I); the default stops at the first feasible one in rank order, which is the same choice
 with fewer SCP solves (tested).
 
+Passing side and return gap. The overtaking candidates pass in one lane: each adjacent lane of
+the home lane is tried, and the lanes two over when neither holds a feasible pass (three or
+more lanes; the VO checks the whole path, the middle lane included). The pass returns into the
+first home-lane gap after the overtaken vehicle that holds ``pass_margin`` plus the SLOW-DOWN
+follow distance to the next vehicle, still after ``slot_horizon`` seconds when that gap closes;
+a shorter gap makes the next vehicle part of the platoon to pass (:meth:`PaperPlanner._platoon_end`).
+Home-lane vehicles beyond the platoon are judged by the VO on the lane-keeping preview only: after
+the return the ego follows them, as lane keeping does.
+
 Frames. Each replan works in a local road frame whose x origin is the ego position at that
 replan (the observation gives only relative traffic positions); between replans the ego's x in
 that frame is dead-reckoned with the env's own Euler step (speed and direction of travel of the
@@ -758,8 +767,10 @@ class PaperPlanner:
         if not v_target > 0.05:  # also NaN: nothing to time-scale
             return None
         if v_target > v0 + 0.5 and d.ego_speed < self.config.creep_speed:
-            # Start-up from (near) standstill, where udot = exp(Q(u)) cannot fit: a constant
-            # acceleration profile along the candidate, counted as a creep when executed.
+            # Start-up from low speed: near standstill udot = exp(Q(u)) cannot fit, and up to a few
+            # m/s the large log-speed rise makes the SCP's smoothness tie-breaker outweigh eq. (11)
+            # (a 1.4 -> 7.6 m/s start-up crept at 1.2-1.5 m/s for 4 s). A constant-acceleration
+            # profile along the candidate instead, counted as a creep when executed.
             path_xy = family.subset([j]).derivatives(self._u_out, 0)[0][0]
             traj = braking_trajectory(path_xy, v0, a0, self.config.creep_acceleration, v_target)
             if not trajectory_collides(traj, pos, vel, check, self.config.plan_check_horizon):
