@@ -639,8 +639,8 @@ class PaperPlanner:
         """Candidate family at nominal speed ``v_nom`` (III-A), the searched subset (III-B/C) and its s_res (III-D).
 
         Outside a running overtake lane keeping returns to the home lane promptly (an aborted
-        pass must not leave the ego between lanes); during one it merges back gently, as the
-        SLOW-DOWN fallback does (:meth:`_fallback_path`), so it drops behind a vehicle still alongside.
+        pass must not leave the ego between lanes); during one it merges back gently (along a
+        third of its length), so it drops behind a vehicle still alongside.
         """
         pass_length = self._pass_length(front, pos, vel, v_nom, pass_offset)
         family = candidate_family(ego, home_y, LANE_WIDTH * pass_lane, min(pass_length, 1000.0), self.config.primitives,
@@ -808,25 +808,22 @@ class PaperPlanner:
             self.creeps += int(creep)
             return Plan(traj, int(choice), kind, s, s_res, searched, family)
         self.fallbacks += 1
-        keep = self._fallback_path(family, d, pos)
+        keep = self._fallback_path(d, pos)
         v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
         v_end = max(v_end, self._follower_speed(d, pos, vel))
         decel = self._required_deceleration(d, pos, vel)
         traj = braking_trajectory(keep, v0, a0, decel, v_end)
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
 
-    def _fallback_path(self, family: CandidateSet, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
-        """(k, 2) path of the SLOW-DOWN fallback to the lane centre :meth:`_fallback_lane_y`. Into
-        another lane it merges along the first third of the lane-keeping candidate's length
-        (:func:`planners.primitives.lane_keeping_candidate`), more gently than the candidate itself
-        outside a running pass, so braking beside a vehicle in that lane drops back behind it
-        before the path enters the lane; within its own lane it re-centres promptly
-        (:func:`planners.primitives.prompt_return_reach`), so the heading of an aborted lane change
-        does not carry it into the next lane."""
+    def _fallback_path(self, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
+        """(k, 2) path of the SLOW-DOWN fallback: a lane-keeping path
+        (:func:`planners.primitives.lane_keeping_candidate`) that reaches the lane centre
+        :meth:`_fallback_lane_y` within :func:`planners.primitives.prompt_return_reach`, so the
+        heading of an aborted lane change does not carry the ego on into the next lane (a gentle
+        merge over 50+ m drifted into a car alongside there: dense 10095)."""
         ego = self._ego_state(d)
-        y_target = self._fallback_lane_y(d, pos)
         length = 3.0 * prompt_return_reach(ego.speed, self.config.primitives)
-        return lane_keeping_candidate(ego, y_target, max(length, 1.0)).derivatives(self._u_out, 0)[0][0]
+        return lane_keeping_candidate(ego, self._fallback_lane_y(d, pos), length).derivatives(self._u_out, 0)[0][0]
 
     def _fallback_lane_y(self, d: DecodedObservation, pos: np.ndarray) -> float:
         """Lane centre [m] the fallback steers to: one lane from the ego's towards the home lane
