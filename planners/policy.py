@@ -488,9 +488,14 @@ class PaperPlanner:
         k = assessment.front_index
         if k is None or assessment.front_oncoming:
             return math.inf
-        v_front = max(float(d.velocity[k]), 0.0)
+        return self._gap_follow_speed(assessment.front_gap, float(d.velocity[k]))
+
+    def _gap_follow_speed(self, gap: float, v_front: float) -> float:
+        """Speed [m/s] that follows a vehicle at bumper gap ``gap`` [m]: ``v_front`` plus the gap error
+        to ``s0 + follow_time_headway * v_front`` over ``follow_relaxation``, never negative."""
+        v_front = max(v_front, 0.0)
         target = self.config.assessment.standstill_distance + self.config.follow_time_headway * v_front
-        return max(v_front + (assessment.front_gap - target) / self.config.follow_relaxation, 0.0)
+        return max(v_front + (gap - target) / self.config.follow_relaxation, 0.0)
 
     def evaluate_candidates(self, observation: np.ndarray) -> CandidateEvaluation:
         """Modular control without side effects (III-A to III-D): the candidate family for this
@@ -855,8 +860,10 @@ class PaperPlanner:
         through (constant-velocity traffic cannot brake, so a slower ego is run into from behind).
 
         Below that speed the fallback speeds up to it, but never faster than the nearest
-        vehicle ahead in those lanes (matching its speed keeps the gap to it): a squeeze
-        between the two is not resolved by ramming the front one.
+        vehicle ahead in those lanes allows (its speed, or more while the gap to it is longer
+        than the follow distance, :meth:`_gap_follow_speed`): a squeeze between the two is not
+        resolved by ramming the front one, and a leader far ahead does not make the ego brake in
+        front of the faster car behind (dense 20080: run into from behind, the leader 45 m ahead).
         """
         if len(pos) == 0:
             return 0.0
@@ -866,7 +873,8 @@ class PaperPlanner:
         v_min = float(vel[behind, 0].max())
         k = self._fallback_leader(d, pos)
         if k is not None:
-            v_min = min(v_min, max(vel[k, 0], 0.0))
+            v_leader = float(vel[k, 0])
+            v_min = min(v_min, max(v_leader, self._gap_follow_speed(float(pos[k, 0]) - VEHICLE_LENGTH, v_leader), 0.0))
         return float(v_min)
 
     def _required_deceleration(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray) -> float:

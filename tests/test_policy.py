@@ -399,10 +399,12 @@ def test_platoon_preview_two_lane_pass_and_start_up_complete_the_pass(env_id, se
         assert (abs(planner.pass_lane - planner.home_lane) == 2) == two_lanes
 
 
-@pytest.mark.parametrize("seed", [10016, 10030, 10095])
+@pytest.mark.parametrize("seed", [10016, 10030, 10095, 20080])
 def test_fallback_after_a_two_lane_pass_does_not_cross_into_traffic(seed):
     """overtake-dense-v0 seeds that collided with the first two-lane passes: the SLOW-DOWN fallback
-    steered straight back to the home lane across the middle lane, or drifted into a car alongside."""
+    steered straight back to the home lane across the middle lane, or drifted into a car alongside;
+    20080 (a seed outside the evaluation suite): it slowed to a home-lane car 45 m ahead just after
+    returning in front of the faster car it had passed (_follower_speed)."""
     env = gym.make("overtake-dense-v0")
     info, _, _ = _episode(env, HeuristicPerturbationPlanner(env), seed=seed)
     assert not info["crashed"]
