@@ -23,8 +23,7 @@ exactly what the selector is asked at that replan, mid-manoeuvre states included
 scenario. Labels: class of ``best_overtake`` (admissible by the VO rule, s_res closest to 1, ties
 to the lowest index, and its time scaling (eqs. 8-15) feasible with a collision-free plan), or the
 extra ``none`` label c when no overtaking candidate is feasible; the planner widens a predicted
-``none`` to the neighbours of the runner-up class at most (see :mod:`planners.selector`), so
-the label is kept.
+``none`` from the runner-up class like any other prediction (see :mod:`planners.selector`).
 
 Per-candidate columns: ``s<j>`` (s_res), ``ts<j>`` (time scaling: 1 feasible, 0 infeasible, -1
 not run) and ``ok<j>`` (VO-admissible and not known time-infeasible). The rollout planner uses the
@@ -541,7 +540,7 @@ def _write_report(path: Path, out: dict) -> None:
         f"(no widening) holds a feasible candidate within {SCORE_TOLERANCE} of the exhaustive optimum s_res, "
         "or the truth is `none` (then every subset gives the same lane-keeping outcome); eq(class|feasible): "
         "the same over rows where an overtake is feasible. eq(widened): the same after the planner's "
-        "widening (class -> neighbours -> all; after a `none` prediction: runner-up class -> its neighbours). false none: "
+        "widening (class -> neighbours -> all; after a `none` prediction the same from the runner-up class). false none: "
         "`none` predicted while an overtake was feasible (a missed overtake this replan). "
         "widened: rows that needed at least one widening; searched: mean overtaking candidates "
         "searched (N = 80 for the heuristic).",

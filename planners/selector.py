@@ -19,11 +19,11 @@ Widening (III-C: "one is not guaranteed collision avoidance over these m traject
 predicted class ``k`` the searched tiers are: class ``k`` -> classes ``k-1 .. k+1`` -> all N
 (:meth:`ClassLayout.tiers`). :class:`SvmPaperPlanner` evaluates tier 0 and widens one tier at a
 time while no overtaking candidate is feasible, counting each widening in ``planner.widenings``.
-A predicted ``none`` searches the best-ranked overtaking class and widens at most to its
-neighbouring classes (the model says nothing is feasible, and a full search at every blocked
-replan would cost more than the heuristic; but a ``none`` predicted at every replan of a pass
-that has become possible, e.g. after oncoming traffic went by, must not keep the ego behind the
-front vehicle to the time limit).
+A predicted ``none`` searches the best-ranked overtaking class and widens the same way (its
+neighbours, then all N): a ``none`` predicted at every replan of a pass that has become possible,
+e.g. after oncoming traffic went by, must not keep the ego behind the front vehicle to the time
+limit. The full search of a blocked replan costs VO evaluations only (nothing is admissible, so
+nothing is time-scaled); measured +6 % CPU on dense against stopping at the neighbours.
 Widening is skipped where it cannot change the plan: no vehicle to pass or one not slower than
 the cruise speed (the planner then rejects every overtaking candidate whatever the subset, see
 ``PaperPlanner._pass_length``), or a cycle whose decision does not depend on feasibility (no
@@ -410,8 +410,8 @@ class SvmPrimitiveSelector:
     nominal-speed passes of one replan classify once) and returns the family indices of the
     current widening level: ``widen_to(0)`` = the predicted class, ``1`` = with its neighbouring
     classes, ``2`` = all N (:meth:`ClassLayout.tiers`). ``levels`` is how many levels this
-    replan's prediction has (2 for a predicted ``none``: the best-ranked overtaking class, then its
-    neighbours; never all N). :class:`planners.policy.PaperPlanner` drives the widening.
+    replan's prediction has (3; a predicted ``none`` starts from the best-ranked overtaking class).
+    :class:`planners.policy.PaperPlanner` drives the widening.
     """
 
     def __init__(self, model: RbfSvm, layout: ClassLayout, feature_set: str = "paper",
@@ -496,7 +496,7 @@ class SvmPrimitiveSelector:
         best = int(ranking[0])
         if best == self.layout.none_label:
             runner_up = int(ranking[1]) if len(ranking) > 1 else 0
-            return self._class_tiers[runner_up][:2]
+            return self._class_tiers[runner_up]
         return self._class_tiers[best]
 
     def classify(self, x: np.ndarray) -> list[np.ndarray]:

@@ -252,8 +252,8 @@ def test_tiers_widen_class_then_neighbours_then_all():
     assert [t.tolist() for t in layout.tiers(0)[:2]] == [list(range(1, 11)), list(range(1, 21))]
     assert len(ClassLayout(P=2, Q=10, m=10).tiers(0)) == 2  # neighbours already are all N
     sel = fixed_selector(layout.none_label, other=5)
-    none_tiers = sel.tiers_for(np.array([8, 5, 0]))  # 'none': the runner-up class, then its neighbours, never all
-    assert [t.tolist() for t in none_tiers] == [list(range(51, 61)), list(range(41, 71))]
+    none_tiers = sel.tiers_for(np.array([8, 5, 0]))  # 'none': the runner-up class, its neighbours, then all
+    assert [t.tolist() for t in none_tiers] == [list(range(51, 61)), list(range(41, 71)), list(range(1, 81))]
 
 
 def _block_lateral(monkeypatch, blocked: set[int]) -> None:
@@ -319,13 +319,21 @@ def test_a_wrong_class_still_yields_a_safe_successful_plan(monkeypatch):
     assert info["is_success"] and not info["crashed"] and planner.widenings >= 2
 
 
-def test_a_wrong_none_prediction_widens_to_the_neighbours_only_and_stays_safe(monkeypatch):
-    _block_lateral(monkeypatch, {4, 5, 6})  # the classes a 'none' prediction searches are blocked
+def test_a_wrong_none_prediction_widens_to_all_n_and_finds_the_pass(monkeypatch):
+    _block_lateral(monkeypatch, {4, 5, 6})  # the runner-up class of a 'none' prediction and its neighbours are blocked
+    env = gym.make("overtake-v0")
+    planner = SvmPaperPlanner(env, selector=fixed_selector(ClassLayout().none_label, other=5))
+    info = _episode(env, planner, CLEAR)
+    assert info["is_success"] and not info["crashed"] and planner.widenings >= 2
+
+
+def test_a_wrong_none_prediction_with_nothing_admissible_stays_safe(monkeypatch):
+    _block_lateral(monkeypatch, set(range(8)))  # no overtaking candidate is ever admissible
     env = gym.make("overtake-v0", config={"duration": 8.0})
     planner = SvmPaperPlanner(env, selector=fixed_selector(ClassLayout().none_label, other=5))
     info = _episode(env, planner, CLEAR)
     assert not info["crashed"] and not info["is_success"] and planner.widenings > 0
-    assert planner.last_info["selector_level"] == 1  # never all N
+    assert planner.last_info["selector_level"] == 2  # widened to all N before giving up
     assert info["front_distance"] > 1.0
 
 
