@@ -173,7 +173,8 @@ class Assessment:
         return Finding.SIDE_VEHICLE_DETECTED in self.findings
 
 
-def _lane_index(y: np.ndarray | float, lane_width: float) -> np.ndarray:
+def lane_index(y: np.ndarray | float, lane_width: float) -> np.ndarray:
+    """Index of the lane whose centre (lane ``i`` at ``y = i * lane_width``) is nearest to ``y`` (halves round up)."""
     return np.floor(np.asarray(y, dtype=float) / lane_width + 0.5).astype(int)
 
 
@@ -225,8 +226,8 @@ def assess(
     rel = np.asarray(decoded_obs.rel_position, dtype=float).reshape(n, 2)
     v_i = np.asarray(decoded_obs.velocity, dtype=float)
     present = np.asarray(decoded_obs.present, dtype=bool)
-    ego_lane = int(np.clip(_lane_index(decoded_obs.ego_lateral, lane_width), 0, lanes_count - 1))
-    lane = _lane_index(decoded_obs.ego_lateral + rel[:, 1], lane_width)
+    ego_lane = int(np.clip(lane_index(decoded_obs.ego_lateral, lane_width), 0, lanes_count - 1))
+    lane = lane_index(decoded_obs.ego_lateral + rel[:, 1], lane_width)
     on_road = present & (lane >= 0) & (lane < lanes_count)
     vehicle_lane = np.where(on_road, lane, -1)
 

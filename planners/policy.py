@@ -69,6 +69,7 @@ from planners.behaviour import (
     abort_event,
     abort_is_safe,
     assess,
+    lane_index,
     recommend,
 )
 from planners.primitives import (
@@ -703,9 +704,11 @@ class PaperPlanner:
     def _platoon_end(self, first: int, pos: np.ndarray, vel: np.ndarray, in_lane: np.ndarray) -> int:
         """The last vehicle of the home-lane platoon starting at ``first``: the ego may return to the
         home lane only into a gap it fits, ``pass_margin`` ahead of the vehicle just passed and
-        the Situation Assessment's safety following distance (``s0 + T v``, II-B 1)) behind the
-        next one. A shorter gap is no place to return to (the ego would have to brake below the
-        passed vehicle's speed and be run into from behind), so that next vehicle is passed too."""
+        the SLOW-DOWN follow distance (``s0 + follow_time_headway * v``) behind the next one; when
+        that next one is slower the gap closes, and it must still hold that ``slot_horizon``
+        seconds later (an infinite horizon: no closing gap is a return gap). A shorter gap is no
+        place to return to (the ego would have to brake below the passed vehicle's speed and be
+        run into from behind), so that next vehicle is passed too."""
         cfg = self.config.assessment
         last = first
         while True:
@@ -835,7 +838,7 @@ class PaperPlanner:
         (it never crosses a lane it has not checked, e.g. after a pass two lanes over), or the
         centre of the ego's own lane while a vehicle is alongside (within ``L + pass_margin``) in
         that next lane (it brakes behind it first)."""
-        here = int(np.clip(round(d.ego_lateral / LANE_WIDTH), 0, self.lanes_count - 1))
+        here = int(np.clip(lane_index(d.ego_lateral, LANE_WIDTH), 0, self.lanes_count - 1))
         home = here if self.home_lane is None else self.home_lane
         target = here + int(np.sign(home - here))
         alongside = _in_lane(pos, LANE_WIDTH * target) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
@@ -874,14 +877,15 @@ class PaperPlanner:
         k = self._fallback_leader(d, pos)
         if k is not None:
             v_leader = float(vel[k, 0])
-            v_min = min(v_min, max(v_leader, self._gap_follow_speed(float(pos[k, 0]) - VEHICLE_LENGTH, v_leader), 0.0))
+            room = self._gap_follow_speed(float(pos[k, 0]) - VEHICLE_LENGTH, v_leader) if v_leader >= 0.0 else 0.0
+            v_min = min(v_min, max(v_leader, room, 0.0))  # an oncoming leader allows nothing
         return float(v_min)
 
     def _required_deceleration(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray) -> float:
         """Braking [m/s^2] for the fallback: the configured rate, or what stops the closing on the vehicle ahead in time.
 
-        The vehicle ahead is the nearest one in the ego's lane or in the home lane the fallback
-        path steers back to: after an aborted overtake (e.g. oncoming traffic, section II-B 3)
+        The vehicle ahead is the nearest one in the ego's lane or in the lane the fallback path
+        steers to (:meth:`_fallback_lane_y`): after an aborted overtake (e.g. oncoming traffic, section II-B 3)
         the ego must drop back behind the overtaken vehicle before its path re-enters that lane.
         """
         decel = self.config.fallback_deceleration
@@ -894,10 +898,10 @@ class PaperPlanner:
         return float(min(decel, -self.tracker_config.acceleration_bounds[0]))
 
     def _stop_action(self, d: DecodedObservation) -> np.ndarray:
-        """SYSTEM-STOP: brake hard to standstill while holding the lane."""
+        """SYSTEM-STOP: brake hard to standstill, steering to the fallback's lane (:meth:`_fallback_lane_y`)."""
         lo, hi = self.tracker_config.acceleration_bounds
         steer_lo, steer_hi = self.tracker_config.steering_bounds
-        y_err = d.ego_lateral - LANE_WIDTH * (self.home_lane or 0)
+        y_err = d.ego_lateral - self._fallback_lane_y(d, self._traffic(d)[0])  # never across an unchecked lane
         steer = float(np.clip(-0.1 * y_err - 1.0 * d.ego_heading, steer_lo, steer_hi))
         return np.array([lo if d.ego_speed > 0.0 else 0.0, steer])
 

@@ -410,7 +410,8 @@ class SvmPrimitiveSelector:
     nominal-speed passes of one replan classify once) and returns the family indices of the
     current widening level: ``widen_to(0)`` = the predicted class, ``1`` = with its neighbouring
     classes, ``2`` = all N (:meth:`ClassLayout.tiers`). ``levels`` is how many levels this
-    replan's prediction has (3; a predicted ``none`` starts from the best-ranked overtaking class).
+    replan's prediction has (``len(ClassLayout.tiers(k))``, at most 3; a predicted ``none`` starts
+    from the best-ranked overtaking class).
     :class:`planners.policy.PaperPlanner` drives the widening.
     """
 

@@ -334,10 +334,10 @@ def test_no_overtaking_time_scaling_when_the_decision_does_not_depend_on_it():
     assert planner.last_info["time_scalings"] == 1  # the lane-keeping plan only
 
 
-def test_fallback_beside_the_overtaken_vehicle_holds_its_lateral_position():
+def test_fallback_beside_the_overtaken_vehicle_holds_its_lane():
     """overtake-twoway-v0 seed 10055 (SVM planner): oncoming traffic seen mid-pass, the SLOW-DOWN
     fallback braked beside the overtaken car while its path steered back into that car's lane and
-    collided; the fallback path now holds the lateral position while a home-lane vehicle is alongside."""
+    collided; the fallback path now holds the ego's lane while a home-lane vehicle is alongside."""
     env = gym.make("overtake-twoway-v0")
     info, states, _ = _episode(env, PaperPlanner(env), seed=10055)
     assert info["is_success"] and not info["crashed"]
@@ -380,6 +380,11 @@ def test_fallback_steers_one_lane_at_a_time_and_holds_beside_a_vehicle():
     assert planner._fallback_lane_y(d, far) == 4.0
     assert planner._fallback_lane_y(d, alongside) == 8.0
     assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=0.9), alongside) == 0.0  # in the home lane
+    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=2.0), far) == 0.0  # on the line: lane 1, one lane on
+    planner.home_lane = 2
+    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=0.5), far) == 4.0  # home above: one lane up
+    planner.home_lane = None
+    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=3.1), far) == 4.0  # no home lane yet: its own
 
 
 @pytest.mark.parametrize("env_id,seed,two_lanes", [
@@ -396,7 +401,7 @@ def test_platoon_preview_two_lane_pass_and_start_up_complete_the_pass(env_id, se
     info, states, _ = _episode(env, planner, seed=seed)
     assert info["is_success"] and not info["crashed"]
     if two_lanes is not None:
-        assert (abs(planner.pass_lane - planner.home_lane) == 2) == two_lanes
+        assert planner.pass_lane is not None and (abs(planner.pass_lane - planner.home_lane) == 2) == two_lanes
 
 
 @pytest.mark.parametrize("seed", [10016, 10030, 10095, 20080])
@@ -406,5 +411,6 @@ def test_fallback_after_a_two_lane_pass_does_not_cross_into_traffic(seed):
     20080 (a seed outside the evaluation suite): it slowed to a home-lane car 45 m ahead just after
     returning in front of the faster car it had passed (_follower_speed)."""
     env = gym.make("overtake-dense-v0")
-    info, _, _ = _episode(env, HeuristicPerturbationPlanner(env), seed=seed)
-    assert not info["crashed"]
+    planner = HeuristicPerturbationPlanner(env)
+    info, _, _ = _episode(env, planner, seed=seed)
+    assert not info["crashed"] and planner.fallbacks > 0
