@@ -232,7 +232,7 @@ def lane_features(paper_features: np.ndarray, context: np.ndarray, max_distance:
     present = ~((x >= max_distance - 1e-9) & (y == 0.0) & (v == 0.0))
     lane = np.round((y + ctx[:, :1]) / lane_width)
     home = present & (lane == 0)
-    passing = present & (lane == np.sign(ctx[:, 1:2]))
+    passing = present & (lane == np.round(ctx[:, 1:2] / lane_width))  # the passing lane, also two lanes over
     ahead = x > 0.0
     # The five (lane, direction, rank) groups at once, (k, 5, n) distances (inf = not in the group);
     # the fifth group's nearest is the passing lane's second vehicle ahead.

@@ -119,13 +119,13 @@ def test_lane_features_match_a_per_vehicle_loop():
     empty = rng.uniform(size=(k, n)) < 0.3
     x[empty], y[empty], v[empty] = big, 0.0, 0.0
     paper = np.concatenate([np.stack([x, y], 2).reshape(k, -1), np.hypot(x, y), rng.uniform(10, 15, (k, 1)), v], 1)
-    ctx = np.stack([rng.uniform(-4.5, 4.5, k), rng.choice([-4.0, 4.0], k), rng.normal(0, 0.05, k)], 1)
+    ctx = np.stack([rng.uniform(-4.5, 4.5, k), rng.choice([-8.0, -4.0, 4.0, 8.0], k), rng.normal(0, 0.05, k)], 1)
     got = lane_features(paper, ctx, big)
     assert got.shape == (k, 14)
     for r in range(k):
         v0 = paper[r, 3 * n]
         lanes = [round((y[r, i] + ctx[r, 0]) / 4.0) if not empty[r, i] else None for i in range(n)]
-        side = np.sign(ctx[r, 1])
+        side = round(ctx[r, 1] / 4.0)  # the passing lane, one or two lanes over
 
         def nearest(lane, sign, rank):
             cands = sorted((abs(x[r, i]), i) for i in range(n)
