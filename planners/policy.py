@@ -205,6 +205,17 @@ def _in_lane(pos: np.ndarray, y: float) -> np.ndarray:
     return np.abs(pos[:, 1] - y) < LANE_WIDTH / 2
 
 
+def _home_traffic(pos: np.ndarray, vel: np.ndarray, home_y: float) -> np.ndarray:
+    """(n,) the same-direction vehicles in the home lane (centred at ``home_y``)."""
+    return _in_lane(pos, home_y) & (vel[:, 0] >= 0.0)
+
+
+def _nearest_ahead(pos: np.ndarray, mask: np.ndarray) -> int | None:
+    """Index of the nearest vehicle ahead of the ego (x > 0) among ``mask`` (n,), or None."""
+    ahead = mask & (pos[:, 0] > 0.0)
+    return int(np.argmin(np.where(ahead, pos[:, 0], np.inf))) if ahead.any() else None
+
+
 def ellipse_semi_axes(position_sigma: float, k_sigma: float) -> np.ndarray:
     """Semi-axes [m] of the ellipse enclosing the 10 m x 4 m Minkowski sum of two vehicles, inflated by k sigma (III-D)."""
     base = np.array([VEHICLE_LENGTH, VEHICLE_WIDTH]) * math.sqrt(2.0)
@@ -684,7 +695,7 @@ class PaperPlanner:
         if len(pos) == 0:
             return None
         lo = -(VEHICLE_LENGTH + 15.0) if include_alongside else 0.0
-        in_lane = _in_lane(pos, home_y) & (vel[:, 0] >= 0.0)
+        in_lane = _home_traffic(pos, vel, home_y)
         ok = in_lane & (pos[:, 0] > lo)
         if not ok.any():
             return None
@@ -699,7 +710,7 @@ class PaperPlanner:
         into them at cruise speed (which held every pass behind a slow platoon at their speed)."""
         if front is None or len(pos) == 0:
             return np.zeros(len(pos), dtype=bool)
-        return _in_lane(pos, home_y) & (vel[:, 0] >= 0.0) & (pos[:, 0] > pos[front, 0])
+        return _home_traffic(pos, vel, home_y) & (pos[:, 0] > pos[front, 0])
 
     def _platoon_end(self, first: int, pos: np.ndarray, vel: np.ndarray, in_lane: np.ndarray) -> int:
         """The last vehicle of the home-lane platoon starting at ``first``: the ego may return to the
@@ -816,22 +827,24 @@ class PaperPlanner:
             self.creeps += int(creep)
             return Plan(traj, int(choice), kind, s, s_res, searched, family)
         self.fallbacks += 1
-        keep = self._fallback_path(d, pos)
+        y_target = self._fallback_lane_y(d, pos)
+        lanes = _in_lane(pos, d.ego_lateral) | _in_lane(pos, y_target)  # traffic in the lanes it drives through
+        leader = _nearest_ahead(pos, lanes)
         v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
-        v_end = max(v_end, self._follower_speed(d, pos, vel))
-        decel = self._required_deceleration(d, pos, vel)
-        traj = braking_trajectory(keep, v0, a0, decel, v_end)
+        v_end = max(v_end, self._follower_speed(pos, vel, lanes, leader))
+        decel = self._required_deceleration(d, pos, vel, leader)
+        traj = braking_trajectory(self._fallback_path(d, y_target), v0, a0, decel, v_end)
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
 
-    def _fallback_path(self, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
+    def _fallback_path(self, d: DecodedObservation, y_target: float) -> np.ndarray:
         """(k, 2) path of the SLOW-DOWN fallback: a lane-keeping path
         (:func:`planners.primitives.lane_keeping_candidate`) that reaches the lane centre
-        :meth:`_fallback_lane_y` within :func:`planners.primitives.prompt_return_reach`, so the
+        ``y_target`` (:meth:`_fallback_lane_y`) within :func:`planners.primitives.prompt_return_reach`, so the
         heading of an aborted lane change does not carry the ego on into the next lane (a gentle
         merge over 50+ m drifted into a car alongside there: dense 10095)."""
         ego = self._ego_state(d)
         length = 3.0 * prompt_return_reach(ego.speed, self.config.primitives)
-        return lane_keeping_candidate(ego, self._fallback_lane_y(d, pos), length).derivatives(self._u_out, 0)[0][0]
+        return lane_keeping_candidate(ego, y_target, length).derivatives(self._u_out, 0)[0][0]
 
     def _fallback_lane_y(self, d: DecodedObservation, pos: np.ndarray) -> float:
         """Lane centre [m] the fallback steers to: one lane from the ego's towards the home lane
@@ -846,53 +859,38 @@ class PaperPlanner:
             target = here
         return LANE_WIDTH * float(target)
 
-    def _lane_mask(self, d: DecodedObservation, pos: np.ndarray) -> np.ndarray:
-        """Traffic in the lanes a fallback drives through: the ego's own lane (by its lateral
-        position) and the lane its path steers to (:meth:`_fallback_lane_y`)."""
-        return _in_lane(pos, d.ego_lateral) | _in_lane(pos, self._fallback_lane_y(d, pos))
-
-    def _fallback_leader(self, d: DecodedObservation, pos: np.ndarray) -> int | None:
-        """Index of the nearest vehicle ahead in the fallback's lanes (:meth:`_lane_mask`), or None."""
-        if len(pos) == 0:
-            return None
-        ahead = self._lane_mask(d, pos) & (pos[:, 0] > 0.0)
-        return int(np.argmin(np.where(ahead, pos[:, 0], np.inf))) if ahead.any() else None
-
-    def _follower_speed(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray) -> float:
+    def _follower_speed(self, pos: np.ndarray, vel: np.ndarray, lanes: np.ndarray, leader: int | None) -> float:
         """Least speed of the fallback: that of a vehicle close behind in the lanes it drives
-        through (constant-velocity traffic cannot brake, so a slower ego is run into from behind).
+        through (``lanes``, (n,)) (constant-velocity traffic cannot brake, so a slower ego is run
+        into from behind).
 
         Below that speed the fallback speeds up to it, but never faster than the nearest
-        vehicle ahead in those lanes allows (its speed, or more while the gap to it is longer
+        vehicle ahead in those lanes (``leader``) allows (its speed, or more while the gap to it is longer
         than the follow distance, :meth:`_gap_follow_speed`): a squeeze between the two is not
         resolved by ramming the front one, and a leader far ahead does not make the ego brake in
         front of the faster car behind (dense 20080: run into from behind, the leader 45 m ahead).
         """
-        if len(pos) == 0:
-            return 0.0
-        behind = self._lane_mask(d, pos) & (pos[:, 0] < 0.0) & (pos[:, 0] > -30.0)
+        behind = lanes & (pos[:, 0] < 0.0) & (pos[:, 0] > -30.0)
         if not behind.any():
             return 0.0
         v_min = float(vel[behind, 0].max())
-        k = self._fallback_leader(d, pos)
-        if k is not None:
-            v_leader = float(vel[k, 0])
-            room = self._gap_follow_speed(float(pos[k, 0]) - VEHICLE_LENGTH, v_leader) if v_leader >= 0.0 else 0.0
+        if leader is not None:
+            v_leader = float(vel[leader, 0])
+            room = self._gap_follow_speed(float(pos[leader, 0]) - VEHICLE_LENGTH, v_leader) if v_leader >= 0.0 else 0.0
             v_min = min(v_min, max(v_leader, room, 0.0))  # an oncoming leader allows nothing
         return float(v_min)
 
-    def _required_deceleration(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray) -> float:
+    def _required_deceleration(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray, leader: int | None) -> float:
         """Braking [m/s^2] for the fallback: the configured rate, or what stops the closing on the vehicle ahead in time.
 
-        The vehicle ahead is the nearest one in the ego's lane or in the lane the fallback path
+        The vehicle ahead (``leader``) is the nearest one in the ego's lane or in the lane the fallback path
         steers to (:meth:`_fallback_lane_y`): after an aborted overtake (e.g. oncoming traffic, section II-B 3)
         the ego must drop back behind the overtaken vehicle before its path re-enters that lane.
         """
         decel = self.config.fallback_deceleration
-        k = self._fallback_leader(d, pos)
-        if k is not None:
-            closing = d.ego_speed - vel[k, 0]
-            room = pos[k, 0] - self.semi_axes[0] - 1.0
+        if leader is not None:
+            closing = d.ego_speed - vel[leader, 0]
+            room = pos[leader, 0] - self.semi_axes[0] - 1.0
             if closing > 0.0:
                 decel = max(decel, closing**2 / (2.0 * max(room, 0.5)))
         return float(min(decel, -self.tracker_config.acceleration_bounds[0]))
