@@ -138,7 +138,10 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         for name, lo, hi in (
             ("desired_speed", 0.5, 40.0), ("replan_period", 0.01, 10.0), ("overtake_min_scale", 0.0, 2.0),
-            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("running_passing_speed_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0), ("plan_check_horizon", 0.0, 60.0), ("lane_keep_preview", 0.0, 60.0), ("slot_horizon", 0.0, math.inf), ("follow_time_headway", 0.0, 10.0), ("follow_relaxation", 0.1, 60.0), ("creep_speed", 0.0, 10.0), ("creep_acceleration", 0.1, 10.0),
+            ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("running_passing_speed_gain", 0.0, 40.0),
+            ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0), ("plan_check_horizon", 0.0, 60.0),
+            ("lane_keep_preview", 0.0, 60.0), ("slot_horizon", 0.0, math.inf), ("follow_time_headway", 0.0, 10.0),
+            ("follow_relaxation", 0.1, 60.0), ("creep_speed", 0.0, 10.0), ("creep_acceleration", 0.1, 10.0),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
@@ -387,6 +390,7 @@ class PaperPlanner:
         self.last_action = np.zeros(2)
         self.home_lane: int | None = None
         self.pass_lane: int | None = None
+        self.front_passed = False  # the running overtake has passed its vehicle (latched until it ends)
         self.fallbacks = 0
         self.replans = 0
         self.widenings = 0
@@ -464,6 +468,7 @@ class PaperPlanner:
         self.replans += 1
         self.x, self.plan_time = 0.0, 0.0
         running_overtake = self.broker.state is BrokerState.RUN_OVERTAKE
+        self.front_passed = self.front_passed and running_overtake
         if self.home_lane is None:  # the lane of the slow traffic; every manoeuvre returns to it
             self.home_lane = assess(d, LANE_WIDTH, self.lanes_count, self.config.assessment).ego_lane
         ev = self._evaluate_situation(d, obs, self.home_lane, running_overtake,
@@ -474,7 +479,8 @@ class PaperPlanner:
         state = self.broker.step(event)
         if state is BrokerState.RUN_OVERTAKE and not running_overtake:
             self.pass_lane = ev.pass_lane  # the side is kept for the whole manoeuvre
-        passed = ev.front is None or pos[ev.front, 0] < -(VEHICLE_LENGTH + self.config.pass_margin)
+        passed = self._passed(ev.front, pos)
+        self.front_passed = state is BrokerState.RUN_OVERTAKE and passed
         family, s_res, searched, v_nom = ev.family, ev.s_res, ev.searched, ev.nominal_speed
         if state is BrokerState.RUN_OVERTAKE and not passed:
             overtaking = searched[family.kind[searched] == OVERTAKE]
@@ -489,6 +495,10 @@ class PaperPlanner:
         if choice == 0 and state is BrokerState.RUN_SLOW_DOWN:  # follow the front vehicle at a distance
             s_res = s_res.copy()
             s_res[0] = min(s_res[0], self._follow_speed(ev.assessment, d) / v_nom)
+        if choice == 0 and state is BrokerState.RUN_OVERTAKE and passed and s_res[0] < self.config.overtake_min_scale:
+            hold = self._hold_lane(d, pos, vel, v_nom, float(s_res[0]))
+            if hold is not None:
+                family, s_res, searched = hold
         self.plan = self._time_scale(family, choice, s_res, searched, d, v_nom, state, pos, vel, ev.profiles)
 
     def _follow_speed(self, assessment: Any, d: DecodedObservation) -> float:
@@ -562,10 +572,7 @@ class PaperPlanner:
         if self.broker.state is BrokerState.STOP:
             return False
         if running_overtake:
-            if front is None:
-                return False
-            x_front = float(np.asarray(d.rel_position)[np.asarray(d.present)][front, 0])
-            return x_front >= -(VEHICLE_LENGTH + self.config.pass_margin)
+            return not self._passed(front, np.asarray(d.rel_position)[np.asarray(d.present)])
         return bool(assessment.front_detected and not assessment.front_oncoming)
 
     def _evaluate_sides(self, d: DecodedObservation, obs: np.ndarray, home_lane: int,
@@ -734,6 +741,15 @@ class PaperPlanner:
                 return last
             last = k
 
+    def _passed(self, front: int | None, pos: np.ndarray) -> bool:
+        """Whether the running overtake has passed its vehicle ``front``: it is ``L + pass_margin``
+        behind, or was so earlier in this overtake (:attr:`front_passed`). The latch matters once
+        the passed vehicle drops out of :meth:`_overtaken_vehicle`'s window (20 m behind) before
+        the ego is back in the home lane: the next home-lane vehicle ahead would otherwise become
+        a new vehicle to pass and the ego would turn away from the lane it was returning to
+        (dense 10048, 10098)."""
+        return self.front_passed or front is None or float(pos[front, 0]) < -(VEHICLE_LENGTH + self.config.pass_margin)
+
     def _pass_length(self, front: int | None, pos: np.ndarray, vel: np.ndarray, v_nom: float, offset_to_pass_lane: float) -> float:
         """Length [m] of the passing leg so the ego is ``pass_margin`` ahead of the overtaken vehicle before returning.
 
@@ -758,7 +774,7 @@ class PaperPlanner:
             return Event.RESUME if d.ego_speed < 0.5 and assessment.front_time_to_collision > self.config.emergency_ttc else Event.EMERGENCY
         if running_overtake:
             front = self._overtaken_vehicle(pos, vel, home_y, True)
-            passed = front is None or pos[front, 0] < -(VEHICLE_LENGTH + self.config.pass_margin)
+            passed = self._passed(front, pos)
             if passed and abs(d.ego_lateral - home_y) < 0.5:
                 return Event.OVERTAKE_COMPLETE
             if passed:
@@ -836,22 +852,46 @@ class PaperPlanner:
         traj = braking_trajectory(self._fallback_path(d, y_target), v0, a0, decel, v_end)
         return Plan(traj, -1, "fallback", math.nan, s_res, searched, family)
 
-    def _fallback_path(self, d: DecodedObservation, y_target: float) -> np.ndarray:
-        """(k, 2) path of the SLOW-DOWN fallback: a lane-keeping path
-        (:func:`planners.primitives.lane_keeping_candidate`) that reaches the lane centre
-        ``y_target`` (:meth:`_fallback_lane_y`) within :func:`planners.primitives.prompt_return_reach`, so the
-        heading of an aborted lane change does not carry the ego on into the next lane (a gentle
-        merge over 50+ m drifted into a car alongside there: dense 10095)."""
+    def _hold_lane(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray, v_nom: float, s_return: float
+                   ) -> tuple[CandidateSet, np.ndarray, np.ndarray] | None:
+        """The return leg of a passed overtake, deferred: when the return to the home lane is held
+        below ``overtake_min_scale`` (a vehicle in the lane it must cross or enter), lane keeping
+        in the ego's own lane (:meth:`_prompt_lane_keeping`), as a one-candidate family with its
+        s_res (eqs. 2-5) and searched indices, if its s_res beats the return's by 0.1; else None.
+        Matching the speed of a car alongside in the lane to cross held the ego beside it
+        for 25 s (dense 10067); driving on lets it pass that car and return behind it next."""
+        lane = self._lane_here(d)
+        here = LANE_WIDTH * lane
+        crossing = abs(lane - self.home_lane) >= 2
+        if lane == self.home_lane or not (crossing or self._fallback_lane_y(d, pos) == here):
+            return None  # only across a lane or while a vehicle alongside blocks the next lane towards home
+        hold = self._prompt_lane_keeping(d, here)
+        s_hold = candidate_scales(hold, pos, vel, self.semi_axes, v_nom, self.config)
+        return None if not s_hold[0] >= s_return + 0.1 else (hold, s_hold, np.zeros(1, dtype=int))
+
+    def _lane_here(self, d: DecodedObservation) -> int:
+        """Index of the lane the ego is in (nearest lane centre on the road)."""
+        return int(np.clip(lane_index(d.ego_lateral, LANE_WIDTH), 0, self.lanes_count - 1))
+
+    def _prompt_lane_keeping(self, d: DecodedObservation, y_target: float) -> CandidateSet:
+        """A lane-keeping candidate (:func:`planners.primitives.lane_keeping_candidate`) that reaches the
+        lane centre ``y_target`` within :func:`planners.primitives.prompt_return_reach`."""
         ego = self._ego_state(d)
-        length = 3.0 * prompt_return_reach(ego.speed, self.config.primitives)
-        return lane_keeping_candidate(ego, y_target, length).derivatives(self._u_out, 0)[0][0]
+        return lane_keeping_candidate(ego, y_target, 3.0 * prompt_return_reach(ego.speed, self.config.primitives))
+
+    def _fallback_path(self, d: DecodedObservation, y_target: float) -> np.ndarray:
+        """(k, 2) path of the SLOW-DOWN fallback: a prompt lane keeping (:meth:`_prompt_lane_keeping`)
+        to the lane centre ``y_target`` (:meth:`_fallback_lane_y`), so the heading of an aborted
+        lane change does not carry the ego on into the next lane (a gentle merge over 50+ m
+        drifted into a car alongside there: dense 10095)."""
+        return self._prompt_lane_keeping(d, y_target).derivatives(self._u_out, 0)[0][0]
 
     def _fallback_lane_y(self, d: DecodedObservation, pos: np.ndarray) -> float:
         """Lane centre [m] the fallback steers to: one lane from the ego's towards the home lane
         (it never crosses a lane it has not checked, e.g. after a pass two lanes over), or the
         centre of the ego's own lane while a vehicle is alongside (within ``L + pass_margin``) in
         that next lane (it brakes behind it first)."""
-        here = int(np.clip(lane_index(d.ego_lateral, LANE_WIDTH), 0, self.lanes_count - 1))
+        here = self._lane_here(d)
         home = here if self.home_lane is None else self.home_lane
         target = here + int(np.sign(home - here))
         alongside = _in_lane(pos, LANE_WIDTH * target) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
