@@ -698,11 +698,20 @@ class PaperPlanner:
 
     def _overtaken_vehicle(self, pos: np.ndarray, vel: np.ndarray, home_y: float, include_alongside: bool) -> int | None:
         """Index of the vehicle to pass: the nearest same-direction vehicle in the home lane ahead
-        (or alongside while overtaking), extended along the platoon it leads (:meth:`_platoon_end`)."""
+        (or alongside while overtaking), extended along the platoon it leads (:meth:`_platoon_end`).
+
+        Once the running overtake has passed its vehicle (:attr:`front_passed`), the platoon starts
+        at the nearest home-lane vehicle behind the ego instead, the one passed last (a lane keeps
+        its order): the passed vehicle may drop more than 20 m behind before the ego is back, and
+        the next vehicle ahead must not then become a new one to pass (dense 10048, 10098), while
+        a platoon seen to extend (a closing return gap that came into view) still is passed on."""
         if len(pos) == 0:
             return None
-        lo = -(VEHICLE_LENGTH + 15.0) if include_alongside else 0.0
         in_lane = _home_traffic(pos, vel, home_y)
+        if include_alongside and self.front_passed:
+            behind = in_lane & (pos[:, 0] < 0.0)
+            return self._platoon_end(int(np.argmax(np.where(behind, pos[:, 0], -np.inf))), pos, vel, in_lane) if behind.any() else None
+        lo = -(VEHICLE_LENGTH + 15.0) if include_alongside else 0.0
         ok = in_lane & (pos[:, 0] > lo)
         if not ok.any():
             return None
@@ -742,13 +751,9 @@ class PaperPlanner:
             last = k
 
     def _passed(self, front: int | None, pos: np.ndarray) -> bool:
-        """Whether the running overtake has passed its vehicle ``front``: it is ``L + pass_margin``
-        behind, or was so earlier in this overtake (:attr:`front_passed`). The latch matters once
-        the passed vehicle drops out of :meth:`_overtaken_vehicle`'s window (20 m behind) before
-        the ego is back in the home lane: the next home-lane vehicle ahead would otherwise become
-        a new vehicle to pass and the ego would turn away from the lane it was returning to
-        (dense 10048, 10098)."""
-        return self.front_passed or front is None or float(pos[front, 0]) < -(VEHICLE_LENGTH + self.config.pass_margin)
+        """Whether the running overtake has passed its vehicle ``front`` (the end of the overtaken
+        platoon, :meth:`_overtaken_vehicle`): it is ``L + pass_margin`` behind, or there is none."""
+        return front is None or float(pos[front, 0]) < -(VEHICLE_LENGTH + self.config.pass_margin)
 
     def _pass_length(self, front: int | None, pos: np.ndarray, vel: np.ndarray, v_nom: float, offset_to_pass_lane: float) -> float:
         """Length [m] of the passing leg so the ego is ``pass_margin`` ahead of the overtaken vehicle before returning.
