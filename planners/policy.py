@@ -859,12 +859,16 @@ class PaperPlanner:
 
     def _hold_lane(self, d: DecodedObservation, pos: np.ndarray, vel: np.ndarray, v_nom: float, s_return: float
                    ) -> tuple[CandidateSet, np.ndarray, np.ndarray] | None:
-        """The return leg of a passed overtake, deferred: when the return to the home lane is held
-        below ``overtake_min_scale`` (a vehicle in the lane it must cross or enter), lane keeping
-        in the ego's own lane (:meth:`_prompt_lane_keeping`), as a one-candidate family with its
-        s_res (eqs. 2-5) and searched indices, if its s_res beats the return's by 0.1; else None.
-        Matching the speed of a car alongside in the lane to cross held the ego beside it
-        for 25 s (dense 10067); driving on lets it pass that car and return behind it next."""
+        """The return leg of a passed overtake, deferred. When the return to the home lane (s_res
+        ``s_return``) is held below ``overtake_min_scale`` while it must cross a lane (a pass two
+        lanes over) or a vehicle is alongside in the next lane towards home (:meth:`_fallback_lane_y`
+        holds the ego's lane), lane keeping in the ego's own lane (:meth:`_prompt_lane_keeping`) is
+        taken if its s_res (eqs. 2-5) beats the return's by 0.1: returned as a one-candidate
+        family, its s_res and searched indices; else None. Matching the speed of a car in the lane
+        to cross held the ego beside it until the time-out (dense 10067, 10098); driving on lets
+        it pass that car and return behind it at a later replan. One lane from home with nobody
+        alongside the return goes ahead (it follows the home-lane traffic as lane keeping does:
+        holding there kept the ego out of its lane behind a slow car far ahead, dense 10033)."""
         lane = self._lane_here(d)
         here = LANE_WIDTH * lane
         crossing = abs(lane - self.home_lane) >= 2

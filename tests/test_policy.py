@@ -414,3 +414,64 @@ def test_fallback_after_a_two_lane_pass_does_not_cross_into_traffic(seed):
     planner = HeuristicPerturbationPlanner(env)
     info, _, _ = _episode(env, planner, seed=seed)
     assert not info["crashed"] and planner.fallbacks > 0
+
+
+def test_after_the_pass_the_platoon_starts_at_the_vehicle_passed_last():
+    """_overtaken_vehicle once the running overtake has passed (front_passed): the passed car has
+    dropped more than 20 m behind before the ego is back in the home lane. It stays the start of the
+    overtaken platoon (nearest home-lane vehicle behind), so a car far ahead in the home lane does not
+    become a new vehicle to pass (dense 10048, 10098: the ego turned away from its home lane); a
+    return gap seen to close still extends the platoon to the car ahead."""
+    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
+    pos = np.array([[-25.0, 0.0], [50.0, 0.0], [10.0, 4.0]])
+    vel = np.array([[7.6, 0.0], [7.4, 0.0], [6.1, 0.0]])
+    assert planner._overtaken_vehicle(pos, vel, 0.0, include_alongside=True) == 1  # not latched: the window
+    planner.front_passed = True
+    assert planner._overtaken_vehicle(pos, vel, 0.0, include_alongside=True) == 0
+    assert planner._passed(0, pos)
+    closing = vel.copy()
+    closing[1, 0] = 5.0  # 2.6 m/s slower: the 70 m gap closes by 52 m within slot_horizon (20 s)
+    assert planner._overtaken_vehicle(pos, closing, 0.0, include_alongside=True) == 1
+    assert not planner._passed(1, pos)
+    assert planner._overtaken_vehicle(pos[1:], vel[1:], 0.0, include_alongside=True) is None  # nothing behind: passed
+    assert planner._overtaken_vehicle(pos, vel, 0.0, include_alongside=False) == 1  # a new pass: the window ahead
+
+
+def test_blocked_return_leg_holds_the_own_lane():
+    """_hold_lane: after a pass two lanes over, the return across the middle lane is held by a car
+    there (s_return low); lane keeping in the ego's own lane is offered when it is faster by 0.1, and
+    not in the home lane, nor one lane from home without a vehicle alongside (the return then
+    follows the home-lane traffic as lane keeping does)."""
+    from planners.policy import candidate_scales
+    from types import SimpleNamespace
+
+    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
+    planner.home_lane = 0
+    obs_like = dict(ego_speed=12.0, ego_heading=0.0)
+    d = SimpleNamespace(ego_lateral=8.0, **obs_like)
+    pos = np.array([[-20.0, 0.0], [12.0, 4.0]])  # the passed car, a slower car ahead in the middle lane
+    vel = np.array([[7.6, 0.0], [6.1, 0.0]])
+    hold = planner._hold_lane(d, pos, vel, 15.0, s_return=0.3)
+    assert hold is not None
+    family, s_hold, searched = hold
+    assert len(family) == 1 and searched.tolist() == [0] and s_hold[0] >= 0.4
+    path = family.derivatives(np.linspace(0.0, 1.0, 20), 0)[0][0]
+    np.testing.assert_allclose(path[:, 1], 8.0, atol=1e-6)  # straight on in its own lane
+    np.testing.assert_allclose(s_hold, candidate_scales(family, pos, vel, planner.semi_axes, 15.0, planner.config))
+    assert planner._hold_lane(d, pos, vel, 15.0, s_return=float(s_hold[0])) is None  # not faster by 0.1
+    assert planner._hold_lane(SimpleNamespace(ego_lateral=0.3, **obs_like), pos, vel, 15.0, 0.3) is None  # home
+    one_over = SimpleNamespace(ego_lateral=4.0, **obs_like)
+    far_ahead = np.array([[-20.0, 0.0], [50.0, 0.0]])
+    assert planner._hold_lane(one_over, far_ahead, vel, 15.0, 0.3) is None  # follow the home lane instead
+    alongside = np.array([[-20.0, 0.0], [3.0, 0.1]])
+    assert planner._hold_lane(one_over, alongside, vel, 15.0, 0.3) is not None
+
+
+@pytest.mark.parametrize("planner_cls,seed", [(HeuristicPerturbationPlanner, 10098), (PaperPlanner, 10048)])
+def test_pass_latch_and_lane_hold_complete_the_pass(planner_cls, seed):
+    """overtake-dense-v0 evaluation seeds that timed out: the passed car dropped out of the 20 m
+    window before the ego was back and the next home-lane car became a new pass (10048, 10098);
+    the return across a lane blocked by a car matched that car's speed (10098)."""
+    env = gym.make("overtake-dense-v0")
+    info, _, _ = _episode(env, planner_cls(env), seed=seed)
+    assert info["is_success"] and not info["crashed"]
