@@ -97,6 +97,11 @@ from planners.velocity_obstacle import (
 VEHICLE_LENGTH = 5.0
 VEHICLE_WIDTH = 2.0
 LANE_WIDTH = 4.0
+SIDE_SWITCH_GAIN = 2.0
+"""[m/s] A running overtake changes its side when another passing lane is feasible this much faster
+(and its own is this much below cruise speed): a pass crawling behind a passing-lane car held the
+ego there for 27 s while the lane two over was free (dense 10014, SVM planner)."""
+
 PLAN_CHECK_SHRINK = 0.9
 """The final-trajectory check uses the VO ellipse shrunk by this factor: the VO keeps a 10 %
 margin, so a plan that follows at the VO boundary is not flagged by rounding."""
@@ -477,8 +482,8 @@ class PaperPlanner:
         home_y = LANE_WIDTH * self.home_lane
         event = self._broker_event(ev.assessment, ev.feasible, running_overtake, pos, vel, home_y, d)
         state = self.broker.step(event)
-        if state is BrokerState.RUN_OVERTAKE and not running_overtake:
-            self.pass_lane = ev.pass_lane  # the side is kept for the whole manoeuvre
+        if state is BrokerState.RUN_OVERTAKE:
+            self.pass_lane = ev.pass_lane  # the side is kept for the manoeuvre (unless too slow: _evaluate_sides)
         passed = self._passed(ev.front, pos)
         self.front_passed = state is BrokerState.RUN_OVERTAKE and passed
         family, s_res, searched, v_nom = ev.family, ev.s_res, ev.searched, ev.nominal_speed
@@ -495,8 +500,8 @@ class PaperPlanner:
         if choice == 0 and state is BrokerState.RUN_SLOW_DOWN:  # follow the front vehicle at a distance
             s_res = s_res.copy()
             s_res[0] = min(s_res[0], self._follow_speed(ev.assessment, d) / v_nom)
-        if choice == 0 and state is BrokerState.RUN_OVERTAKE and passed and s_res[0] < self.config.overtake_min_scale:
-            hold = self._hold_lane(d, pos, vel, v_nom, float(s_res[0]))
+        if choice == 0 and state is BrokerState.RUN_OVERTAKE and passed and not s_res[0] >= self.config.overtake_min_scale:
+            hold = self._hold_lane(d, pos, vel, v_nom, float(np.nan_to_num(s_res[0], nan=0.0)))  # NaN: no admissible speed
             if hold is not None:
                 family, s_res, searched = hold
         self.plan = self._time_scale(family, choice, s_res, searched, d, v_nom, state, pos, vel, ev.profiles)
@@ -581,13 +586,25 @@ class PaperPlanner:
         neither holds a feasible pass, the lanes two over (a pass across a blocked adjacent lane on
         three or more lanes); keep the best side."""
         if pass_lane is not None:
-            return self._best_side(d, obs, home_lane, [pass_lane], running_overtake)
+            ev = self._best_side(d, obs, home_lane, [pass_lane], running_overtake)
+            if ev is None or not ev.feasible or self._pass_speed(ev) >= self.config.desired_speed - SIDE_SWITCH_GAIN:
+                return ev
+            side = int(np.sign(pass_lane - home_lane))  # never across the home lane and the vehicle being passed
+            others = [home_lane + side * k for k in (1, 2) if home_lane + side * k != pass_lane]
+            alt = self._best_side(d, obs, home_lane, others, running_overtake)
+            faster = alt is not None and alt.feasible and self._pass_speed(alt) >= self._pass_speed(ev) + SIDE_SWITCH_GAIN
+            return alt if faster else ev
         best = self._best_side(d, obs, home_lane, [home_lane - 1, home_lane + 1], running_overtake)
         if best is not None and not best.feasible and self._overtake_wanted(best.front, best.assessment, d, running_overtake):
             far = self._best_side(d, obs, home_lane, [home_lane - 2, home_lane + 2], running_overtake)
             if far is not None and far.feasible:
                 best = far
         return best
+
+    @staticmethod
+    def _pass_speed(ev: CandidateEvaluation) -> float:
+        """Speed [m/s] the best feasible overtaking candidate of ``ev`` is driven at (s_res x nominal speed)."""
+        return float(ev.s_res[ev.best_overtake] * ev.nominal_speed) if ev.best_overtake is not None else 0.0
 
     def _best_side(self, d: DecodedObservation, obs: np.ndarray, home_lane: int, lanes: list[int],
                    running_overtake: bool) -> CandidateEvaluation | None:
@@ -875,7 +892,7 @@ class PaperPlanner:
         if lane == self.home_lane or not (crossing or self._fallback_lane_y(d, pos) == here):
             return None  # only across a lane or while a vehicle alongside blocks the next lane towards home
         hold = self._prompt_lane_keeping(d, here)
-        s_hold = candidate_scales(hold, pos, vel, self.semi_axes, v_nom, self.config)
+        s_hold = np.minimum(candidate_scales(hold, pos, vel, self.semi_axes, v_nom, self.config), 1.0)  # at most cruise
         return None if not s_hold[0] >= s_return + 0.1 else (hold, s_hold, np.zeros(1, dtype=int))
 
     def _lane_here(self, d: DecodedObservation) -> int:
