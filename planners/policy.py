@@ -480,7 +480,8 @@ class PaperPlanner:
                                       self.pass_lane if running_overtake else None)
         pos, vel = self._traffic(d)
         home_y = LANE_WIDTH * self.home_lane
-        event = self._broker_event(ev.assessment, ev.feasible, running_overtake, pos, vel, home_y, d)
+        feasible = ev.feasible and (running_overtake or not self._start_blocked(ev.pass_lane, pos, vel, d))
+        event = self._broker_event(ev.assessment, feasible, running_overtake, pos, vel, home_y, d)
         state = self.broker.step(event)
         if state is BrokerState.RUN_OVERTAKE:
             self.pass_lane = ev.pass_lane  # the side is kept for the manoeuvre (unless too slow: _evaluate_sides)
@@ -916,14 +917,41 @@ class PaperPlanner:
         """Lane centre [m] the fallback steers to: one lane from the ego's towards the home lane
         (it never crosses a lane it has not checked, e.g. after a pass two lanes over), or the
         centre of the ego's own lane while a vehicle is alongside (within ``L + pass_margin``) in
-        that next lane (it brakes behind it first)."""
+        that next lane (it brakes behind it first). Part-way into a lane with a vehicle alongside
+        there, it goes back to the lane it overlaps too, unless a vehicle is alongside there as well
+        (holding the nearest lane centre at y = 5.8 m finished an aborted lane change into a car
+        alongside: dense 10095)."""
         here = self._lane_here(d)
         home = here if self.home_lane is None else self.home_lane
         target = here + int(np.sign(home - here))
-        alongside = _in_lane(pos, LANE_WIDTH * target) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
-        if target != here and alongside.any():
+        if target != here and self._alongside(pos, target).any():
             target = here
+        came_from = here + int(np.sign(d.ego_lateral - LANE_WIDTH * here))
+        if target == here and came_from != here and 0 <= came_from < self.lanes_count and \
+                abs(d.ego_lateral - LANE_WIDTH * here) > 0.5 and self._alongside(pos, here).any() and not self._alongside(pos, came_from).any():
+            target = came_from
         return LANE_WIDTH * float(target)
+
+    def _alongside(self, pos: np.ndarray, lane: int) -> np.ndarray:
+        """(n,) the vehicles alongside the ego (within ``L + pass_margin``) in ``lane``."""
+        return _in_lane(pos, LANE_WIDTH * lane) & (np.abs(pos[:, 0]) < VEHICLE_LENGTH + self.config.pass_margin)
+
+    def _start_blocked(self, pass_lane: int | None, pos: np.ndarray, vel: np.ndarray, d: DecodedObservation) -> bool:
+        """Whether an overtake towards ``pass_lane`` must not start yet although a candidate is
+        feasible: a vehicle is alongside (:meth:`_alongside`) in a lane the ego would enter (up to
+        and including the passing lane) and the ego is not ``min_passing_speed_gain`` faster than
+        it. Such a start is feasible only along a profile that out-accelerates that car before
+        the path crosses its lane; a replan 0.3 s later (the ego slower than planned) finds it
+        infeasible and aborts, and the alternation drifted the ego towards that car (dense 10029,
+        10032, 10075: time-outs beside a car in the passing lane; 10095: the abort's fallback braked
+        in front of it)."""
+        if pass_lane is None:
+            return False
+        here = self._lane_here(d)
+        step = int(np.sign(pass_lane - here))
+        entered = range(here + step, pass_lane + step, step) if step else ()
+        not_slower = vel[:, 0] > d.ego_speed - self.config.min_passing_speed_gain
+        return any(bool((self._alongside(pos, lane) & not_slower).any()) for lane in entered)
 
     def _follower_speed(self, pos: np.ndarray, vel: np.ndarray, lanes: np.ndarray, leader: int | None) -> float:
         """Least speed of the fallback: that of a vehicle close behind in the lanes it drives

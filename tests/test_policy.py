@@ -404,12 +404,29 @@ def test_platoon_preview_two_lane_pass_and_start_up_complete_the_pass(env_id, se
         assert planner.pass_lane is not None and (abs(planner.pass_lane - planner.home_lane) == 2) == two_lanes
 
 
-@pytest.mark.parametrize("seed", [10016, 10030, 10095, 20080])
+def test_fallback_least_speed_keeps_ahead_of_a_car_close_behind():
+    """_follower_speed: the fallback does not brake below a car close behind in its lanes (constant-
+    velocity traffic cannot brake), capped by the leader only as far as the follow distance needs
+    (dense 20080: run into from behind with its leader 45 m ahead); an oncoming leader allows nothing."""
+    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
+    pos = np.array([[-12.0, 0.0], [45.0, 0.0]])
+    vel = np.array([[8.0, 0.0], [5.0, 0.0]])
+    lanes = np.array([True, True])
+    assert planner._follower_speed(pos, vel, lanes, 1) == pytest.approx(8.0)  # the leader is far: keep ahead
+    near = np.array([[-12.0, 0.0], [12.0, 0.0]])  # gap 7 m < s0 + 1.5 s x 5 m/s: follow the leader's speed
+    assert planner._follower_speed(near, vel, lanes, 1) == pytest.approx(5.0)
+    oncoming = vel.copy()
+    oncoming[1, 0] = -10.0
+    assert planner._follower_speed(pos, oncoming, lanes, 1) == 0.0
+    assert planner._follower_speed(pos[1:], vel[1:], lanes[1:], 0) == 0.0  # nobody behind
+
+
+@pytest.mark.parametrize("seed", [10016, 10030, 10095])
 def test_fallback_after_a_two_lane_pass_does_not_cross_into_traffic(seed):
     """overtake-dense-v0 seeds that collided with the first two-lane passes: the SLOW-DOWN fallback
-    steered straight back to the home lane across the middle lane, or drifted into a car alongside;
-    20080 (a seed outside the evaluation suite): it slowed to a home-lane car 45 m ahead just after
-    returning in front of the faster car it had passed (_follower_speed)."""
+    steered straight back to the home lane across the middle lane, or drifted into a car alongside.
+    (20080, whose fallback once slowed in front of the car it had passed, no longer needs a fallback
+    since the start check; test_fallback_least_speed_keeps_ahead_of_a_car_close_behind covers it.)"""
     env = gym.make("overtake-dense-v0")
     planner = HeuristicPerturbationPlanner(env)
     info, _, _ = _episode(env, planner, seed=seed)
@@ -467,11 +484,49 @@ def test_blocked_return_leg_holds_the_own_lane():
     assert planner._hold_lane(one_over, alongside, vel, 15.0, 0.3) is not None
 
 
-@pytest.mark.parametrize("planner_cls,seed", [(HeuristicPerturbationPlanner, 10098), (PaperPlanner, 10048)])
-def test_pass_latch_and_lane_hold_complete_the_pass(planner_cls, seed):
+def test_overtake_does_not_start_beside_a_car_in_a_lane_it_enters():
+    """_start_blocked: a feasible overtake does not start while a vehicle is alongside in a lane the
+    ego would enter (the passing lane, or the lane crossed on the way two lanes over) unless the
+    ego is min_passing_speed_gain faster than it."""
+    from types import SimpleNamespace
+
+    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
+    d = SimpleNamespace(ego_lateral=8.0, ego_speed=7.0)
+    alongside_middle = np.array([[1.5, 4.0], [22.0, 8.0]])
+    vel = np.array([[6.5, 0.0], [7.0, 0.0]])
+    assert planner._start_blocked(1, alongside_middle, vel, d)
+    assert planner._start_blocked(0, alongside_middle, vel, d)  # crossed on the way two lanes over
+    slower = np.array([[4.0, 0.0], [7.0, 0.0]])  # 3 m/s slower: the ego pulls ahead before it turns in
+    assert not planner._start_blocked(1, alongside_middle, slower, d)
+    ahead = np.array([[30.0, 4.0], [22.0, 8.0]])
+    assert not planner._start_blocked(1, ahead, vel, d)
+    assert not planner._start_blocked(None, alongside_middle, vel, d)
+
+
+def test_fallback_part_way_into_a_lane_beside_a_car_goes_back():
+    """_fallback_lane_y: part-way into a lane (y = 2.5 m, nearest centre 4 m) with a car alongside
+    there, the fallback goes back to the lane it came from instead of finishing the lane change;
+    with a car alongside there too, or centred in its lane, it holds the nearest lane centre."""
+    from types import SimpleNamespace
+
+    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
+    planner.home_lane = 1
+    beside = np.array([[1.0, 4.0]])
+    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=2.5), beside) == 0.0
+    both = np.array([[1.0, 4.0], [-2.0, 0.1]])
+    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=2.5), both) == 4.0
+    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=3.8), beside) == 4.0
+    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=2.5), np.array([[30.0, 4.0]])) == 4.0
+
+
+@pytest.mark.parametrize("planner_cls,seed", [
+    (HeuristicPerturbationPlanner, 10098), (PaperPlanner, 10048), (PaperPlanner, 10029), (PaperPlanner, 10075),
+])
+def test_pass_latch_lane_hold_and_start_check_complete_the_pass(planner_cls, seed):
     """overtake-dense-v0 evaluation seeds that timed out: the passed car dropped out of the 20 m
     window before the ego was back and the next home-lane car became a new pass (10048, 10098);
-    the return across a lane blocked by a car matched that car's speed (10098)."""
+    the return across a lane blocked by a car matched that car's speed (10098); overtakes started
+    and aborted every other replan beside a car in the passing lane (10029, 10075)."""
     env = gym.make("overtake-dense-v0")
     info, _, _ = _episode(env, planner_cls(env), seed=seed)
     assert info["is_success"] and not info["crashed"]
