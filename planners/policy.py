@@ -926,9 +926,10 @@ class PaperPlanner:
         target = here + int(np.sign(home - here))
         if target != here and self._alongside(pos, target).any():
             target = here
-        came_from = here + int(np.sign(d.ego_lateral - LANE_WIDTH * here))
-        if target == here and came_from != here and 0 <= came_from < self.lanes_count and \
-                abs(d.ego_lateral - LANE_WIDTH * here) > 0.5 and self._alongside(pos, here).any() and not self._alongside(pos, came_from).any():
+        offset = d.ego_lateral - LANE_WIDTH * here
+        came_from = here + int(np.sign(offset))
+        part_way = abs(offset) > 0.5 and 0 <= came_from < self.lanes_count
+        if target == here and part_way and self._alongside(pos, here).any() and not self._alongside(pos, came_from).any():
             target = came_from
         return LANE_WIDTH * float(target)
 
