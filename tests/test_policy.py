@@ -530,3 +530,39 @@ def test_pass_latch_lane_hold_and_start_check_complete_the_pass(planner_cls, see
     env = gym.make("overtake-dense-v0")
     info, _, _ = _episode(env, planner_cls(env), seed=seed)
     assert info["is_success"] and not info["crashed"]
+
+
+def test_a_crawling_pass_switches_to_a_faster_lane_on_its_side():
+    """_evaluate_sides during a running pass: its own passing lane unless that pass is driven more
+    than SIDE_SWITCH_GAIN below cruise speed and another lane on the same side of the home lane
+    (never across it) is feasible SIDE_SWITCH_GAIN faster (dense 10014: 27 s behind a car)."""
+    from types import SimpleNamespace
+
+    from planners.policy import SIDE_SWITCH_GAIN
+
+    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
+    speeds = {}
+    asked = []
+
+    def fake_best_side(d, obs, home_lane, lanes, running_overtake):
+        asked.append(list(lanes))
+        lane = lanes[0]
+        return SimpleNamespace(feasible=lane in speeds, s_res=np.array([np.nan, 1.0]), best_overtake=1 if lane in speeds else None,
+                               nominal_speed=speeds.get(lane, 0.0), pass_lane=lane)
+
+    planner._best_side = fake_best_side
+    cruise = planner.config.desired_speed
+    speeds.update({1: 8.0, 2: 8.0 + SIDE_SWITCH_GAIN + 0.5})
+    assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 2
+    assert asked == [[1], [2]]  # the same side only: lane -1 does not exist, never across the home lane
+    speeds[2] = 8.0 + SIDE_SWITCH_GAIN - 0.5
+    assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 1  # not faster enough
+    asked.clear()
+    speeds[1] = cruise - SIDE_SWITCH_GAIN + 0.1
+    assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 1
+    assert asked == [[1]]  # fast enough: no other side evaluated
+    asked.clear()
+    speeds.clear()
+    speeds.update({0: 8.0, 2: cruise})  # home lane 1, running on lane 0: lane 2 lies across the home lane
+    assert planner._evaluate_sides(None, None, 1, True, pass_lane=0).pass_lane == 0
+    assert asked == [[0], [-1]]  # only lane -1 (off the road: _best_side skips it) is on its side
