@@ -97,11 +97,6 @@ from planners.velocity_obstacle import (
 VEHICLE_LENGTH = 5.0
 VEHICLE_WIDTH = 2.0
 LANE_WIDTH = 4.0
-SIDE_SWITCH_GAIN = 2.0
-"""[m/s] A running overtake changes its side when another passing lane is feasible this much faster
-(and its own is this much below cruise speed): a pass crawling behind a passing-lane car held the
-ego there for 27 s while the lane two over was free (dense 10014, SVM planner)."""
-
 PLAN_CHECK_SHRINK = 0.9
 """The final-trajectory check uses the VO ellipse shrunk by this factor: the VO keeps a 10 %
 margin, so a plan that follows at the VO boundary is not flagged by rounding."""
@@ -123,6 +118,7 @@ class PlannerConfig:
     pass_margin: float = 4.0  # [m] bumper gap ahead of the overtaken vehicle before returning to its lane
     min_passing_speed_gain: float = 2.5  # [m/s] an overtake must be driven this much faster than the overtaken vehicle
     running_passing_speed_gain: float = 1.0  # [m/s] the same margin for continuing a running overtake (hysteresis)
+    side_switch_gain: float = 2.0  # [m/s] a running pass this far below cruise switches to a lane on its side this much faster
     fallback_deceleration: float = 3.0  # [m/s^2] SLOW-DOWN braking profile when no plan is admissible
     emergency_ttc: float = 1.5  # [s] below this time to collision with nothing admissible: SYSTEM-STOP
     creep_speed: float = 3.0  # [m/s] below this speed a start-up uses a constant-acceleration profile
@@ -144,9 +140,10 @@ class PlannerConfig:
         for name, lo, hi in (
             ("desired_speed", 0.5, 40.0), ("replan_period", 0.01, 10.0), ("overtake_min_scale", 0.0, 2.0),
             ("pass_margin", 0.0, 100.0), ("min_passing_speed_gain", 0.0, 40.0), ("running_passing_speed_gain", 0.0, 40.0),
-            ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0), ("plan_check_horizon", 0.0, 60.0),
-            ("lane_keep_preview", 0.0, 60.0), ("slot_horizon", 0.0, math.inf), ("follow_time_headway", 0.0, 10.0),
-            ("follow_relaxation", 0.1, 60.0), ("creep_speed", 0.0, 10.0), ("creep_acceleration", 0.1, 10.0),
+            ("side_switch_gain", 0.0, 40.0), ("fallback_deceleration", 0.1, 20.0), ("emergency_ttc", 0.0, 60.0),
+            ("plan_check_horizon", 0.0, 60.0), ("lane_keep_preview", 0.0, 60.0), ("slot_horizon", 0.0, math.inf),
+            ("follow_time_headway", 0.0, 10.0), ("follow_relaxation", 0.1, 60.0), ("creep_speed", 0.0, 10.0),
+            ("creep_acceleration", 0.1, 10.0),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
@@ -585,15 +582,19 @@ class PaperPlanner:
                         running_overtake: bool, pass_lane: int | None = None) -> CandidateEvaluation:
         """Evaluate the candidates towards ``pass_lane``, or each adjacent lane (left first) and, when
         neither holds a feasible pass, the lanes two over (a pass across a blocked adjacent lane on
-        three or more lanes); keep the best side."""
+        three or more lanes); keep the best side. A running pass keeps its side unless it is driven
+        more than ``side_switch_gain`` below cruise speed and a lane on the same side of the home
+        lane is feasible that much faster (a pass crawling behind a passing-lane car held the ego
+        there for 27 s while the lane two over was free: dense 10014, SVM planner)."""
         if pass_lane is not None:
             ev = self._best_side(d, obs, home_lane, [pass_lane], running_overtake)
-            if ev is None or not ev.feasible or self._pass_speed(ev) >= self.config.desired_speed - SIDE_SWITCH_GAIN:
+            gain = self.config.side_switch_gain
+            if ev is None or not ev.feasible or self._pass_speed(ev) >= self.config.desired_speed - gain:
                 return ev
             side = int(np.sign(pass_lane - home_lane))  # never across the home lane and the vehicle being passed
             others = [home_lane + side * k for k in (1, 2) if home_lane + side * k != pass_lane]
             alt = self._best_side(d, obs, home_lane, others, running_overtake)
-            faster = alt is not None and alt.feasible and self._pass_speed(alt) >= self._pass_speed(ev) + SIDE_SWITCH_GAIN
+            faster = alt is not None and alt.feasible and self._pass_speed(alt) >= self._pass_speed(ev) + gain
             return alt if faster else ev
         best = self._best_side(d, obs, home_lane, [home_lane - 1, home_lane + 1], running_overtake)
         if best is not None and not best.feasible and self._overtake_wanted(best.front, best.assessment, d, running_overtake):

@@ -534,13 +534,12 @@ def test_pass_latch_lane_hold_and_start_check_complete_the_pass(planner_cls, see
 
 def test_a_crawling_pass_switches_to_a_faster_lane_on_its_side():
     """_evaluate_sides during a running pass: its own passing lane unless that pass is driven more
-    than SIDE_SWITCH_GAIN below cruise speed and another lane on the same side of the home lane
-    (never across it) is feasible SIDE_SWITCH_GAIN faster (dense 10014: 27 s behind a car)."""
+    than side_switch_gain below cruise speed and another lane on the same side of the home lane
+    (never across it) is feasible side_switch_gain faster (dense 10014: 27 s behind a car)."""
     from types import SimpleNamespace
 
-    from planners.policy import SIDE_SWITCH_GAIN
-
     planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
+    gain = planner.config.side_switch_gain
     speeds = {}
     asked = []
 
@@ -552,13 +551,13 @@ def test_a_crawling_pass_switches_to_a_faster_lane_on_its_side():
 
     planner._best_side = fake_best_side
     cruise = planner.config.desired_speed
-    speeds.update({1: 8.0, 2: 8.0 + SIDE_SWITCH_GAIN + 0.5})
+    speeds.update({1: 8.0, 2: 8.0 + gain + 0.5})
     assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 2
     assert asked == [[1], [2]]  # the same side only: lane -1 does not exist, never across the home lane
-    speeds[2] = 8.0 + SIDE_SWITCH_GAIN - 0.5
+    speeds[2] = 8.0 + gain - 0.5
     assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 1  # not faster enough
     asked.clear()
-    speeds[1] = cruise - SIDE_SWITCH_GAIN + 0.1
+    speeds[1] = cruise - gain + 0.1
     assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 1
     assert asked == [[1]]  # fast enough: no other side evaluated
     asked.clear()
