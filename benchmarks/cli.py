@@ -112,7 +112,9 @@ def _add_suite_arguments(p: argparse.ArgumentParser, episodes: int | None, seed:
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local multiprocessing pool or Ray core tasks (default: local)")
     p.add_argument("--env-config", type=_env_config, default=None, help="JSON env config applied to every env")
-    p.add_argument("--fresh", action="store_true", help="recompute episodes even if they are in the CSV")
+    p.add_argument("--fresh", action="store_true",
+                   help="recompute episodes even if the CSV has them (cached rows of changed code, model files "
+                        "or package versions are recomputed anyway)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
 
 

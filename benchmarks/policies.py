@@ -27,12 +27,14 @@ missing checkpoint.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
 from dataclasses import dataclass
+from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -50,6 +52,12 @@ TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --steps
 """How to produce a missing RL checkpoint (quoted in error messages; see :func:`train_command`)."""
 MIN_TRAIN_SEEDS = 3
 """Training seeds an RL leaderboard row should pool (issue 5); the report flags rows with fewer."""
+COMMON_SOURCES = ("overtake_env", "benchmarks/runner.py", "benchmarks/policies.py")
+"""Repository paths every policy's rows depend on (the env, the metrics, this registry): part of
+every :func:`policy_code_hash`."""
+COMMON_DISTRIBUTIONS = ("highway-env", "gymnasium", "numpy", "scipy", "osqp", "qpsolvers", "scikit-learn",
+                        "stable-baselines3", "torch")
+"""Installed packages whose versions are part of every :func:`policy_code_hash`."""
 
 __all__ = [
     "ACTION_CONTINUOUS",
@@ -60,6 +68,8 @@ __all__ = [
     "PolicyUnavailable",
     "SB3Policy",
     "check_train_seed",
+    "distribution_versions",
+    "files_fingerprint",
     "find_checkpoint",
     "find_checkpoints",
     "get_policy_spec",
@@ -67,6 +77,7 @@ __all__ = [
     "make_policy",
     "models_dir",
     "policy_availability",
+    "policy_code_hash",
     "policy_env_config",
     "policy_train_seeds",
     "register_policy",
@@ -82,9 +93,11 @@ class PolicyUnavailable(RuntimeError):
 @dataclass(frozen=True)
 class PolicySpec:
     """One registry entry: factory, the action config the policy needs, its kind
-    (``baseline``, ``planner`` or ``rl``), a one-line description, an availability check and,
-    for trained policies, the training seeds present per env (the factory then also takes a
-    ``train_seed`` keyword)."""
+    (``baseline``, ``planner`` or ``rl``), a one-line description, an availability check,
+    for trained policies the training seeds present per env (the factory then also takes a
+    ``train_seed`` keyword), and ``sources``: (env_id, train_seed) -> the files the policy's
+    behaviour depends on beyond :data:`COMMON_SOURCES` (code, model files, checkpoints), hashed
+    into :func:`policy_code_hash` so cached leaderboard rows are recomputed when they change."""
 
     name: str
     factory: Callable[..., Any]
@@ -93,6 +106,7 @@ class PolicySpec:
     kind: str = "baseline"
     availability: Callable[[str], str | None] | None = None  # env_id -> None if ok, else the reason
     train_seeds: Callable[[str], list[int]] | None = None  # env_id -> training seeds present, ascending
+    sources: Callable[[str, int | None], Sequence[str | Path]] | None = None  # (env_id, train_seed) -> paths
 
 
 _REGISTRY: dict[str, PolicySpec] = {}
@@ -101,11 +115,16 @@ _REGISTRY: dict[str, PolicySpec] = {}
 def register_policy(name: str, factory: Callable[..., Any], *, description: str,
                     action_config: dict | None = None, kind: str = "baseline",
                     availability: Callable[[str], str | None] | None = None,
-                    train_seeds: Callable[[str], list[int]] | None = None, overwrite: bool = False) -> PolicySpec:
+                    train_seeds: Callable[[str], list[int]] | None = None,
+                    sources: Callable[[str, int | None], Sequence[str | Path]] | None = None,
+                    overwrite: bool = False) -> PolicySpec:
     """Add a policy to the registry (``ValueError`` if the name is taken and not ``overwrite``).
 
     ``train_seeds`` (env_id -> the training seeds present) marks a policy with one trained agent
     per seed; its factory is called as ``factory(env_id, env_config, train_seed=k)``.
+    ``sources`` ((env_id, train_seed) -> files or folders, relative to the repository or absolute)
+    names what the policy's behaviour depends on; without it the leaderboard cache cannot see a
+    change of the policy's own code (rerun with ``--fresh`` then).
     """
     if not isinstance(name, str) or not re.fullmatch(r"[a-z0-9][a-z0-9_.-]*", name):
         raise ValueError(f"policy name must be lower-case letters, digits, '-', '_' or '.', got {name!r}")
@@ -117,7 +136,9 @@ def register_policy(name: str, factory: Callable[..., Any], *, description: str,
         raise ValueError(f"policy kind must be 'baseline', 'planner' or 'rl', got {kind!r}")
     if train_seeds is not None and not callable(train_seeds):
         raise TypeError(f"train_seeds of policy {name!r} must be callable or None, got {type(train_seeds).__name__}")
-    spec = PolicySpec(name, factory, description, action_config, kind, availability, train_seeds)
+    if sources is not None and not callable(sources):
+        raise TypeError(f"sources of policy {name!r} must be callable or None, got {type(sources).__name__}")
+    spec = PolicySpec(name, factory, description, action_config, kind, availability, train_seeds, sources)
     _REGISTRY[name] = spec
     return spec
 
@@ -190,6 +211,54 @@ def policy_availability(name: str, env_id: str) -> str | None:
     return spec.availability(env_id) if spec.availability is not None else None
 
 
+# --------------------------------------------------------------------------- code fingerprints
+
+def distribution_versions(names: Iterable[str]) -> dict[str, str]:
+    """Installed version of each distribution (``"not installed"`` where absent)."""
+    versions = {}
+    for dist in names:
+        try:
+            versions[dist] = importlib_metadata.version(dist)
+        except importlib_metadata.PackageNotFoundError:
+            versions[dist] = "not installed"
+    return versions
+
+
+def _files_below(path: Path) -> list[Path]:
+    if path.is_dir():
+        return sorted(p for p in path.rglob("*") if p.is_file() and p.suffix != ".pyc"
+                      and not any(part == "__pycache__" or part.startswith(".") for part in p.relative_to(path).parts))
+    return [path]
+
+
+def files_fingerprint(paths: Iterable[str | Path], extra: dict[str, str] | None = None,
+                      root: Path = REPO_ROOT) -> str:
+    """12-hex-digit SHA-1 over the names (relative to ``root`` where below it, else the bare file
+    name, so a models folder can move) and bytes of the
+    files in ``paths`` (a folder: every file below it except ``__pycache__``, ``*.pyc`` and hidden ones), in sorted order,
+    plus the ``extra`` key/value pairs. A missing path hashes as missing, so adding it changes
+    the result."""
+    digest = hashlib.sha1()
+    files = sorted({f for p in paths for f in _files_below(Path(root) / p)})
+    for f in files:
+        name = f.relative_to(root).as_posix() if f.is_relative_to(root) else f.name
+        digest.update(name.encode() + b"\0")
+        digest.update(f.read_bytes() if f.is_file() else b"<missing>")
+        digest.update(b"\0")
+    for key, value in sorted((extra or {}).items()):
+        digest.update(f"{key}={value}\0".encode())
+    return digest.hexdigest()[:12]
+
+
+def policy_code_hash(name: str, env_id: str, train_seed: int | None = None) -> str:
+    """Fingerprint of what the rows of ``name`` on ``env_id`` (and training seed) depend on:
+    :data:`COMMON_SOURCES`, the policy's own ``sources`` and the :data:`COMMON_DISTRIBUTIONS`
+    versions. The leaderboard cache reuses a row only while this is unchanged."""
+    spec = get_policy_spec(name)
+    own = list(spec.sources(env_id, train_seed)) if spec.sources is not None else []
+    return files_fingerprint([*COMMON_SOURCES, *own], extra=distribution_versions(COMMON_DISTRIBUTIONS))
+
+
 # --------------------------------------------------------------------------- helpers
 
 def _config_env(env_id: str, env_config: dict) -> Any:
@@ -217,11 +286,15 @@ def _baseline_factory(cls_name: str) -> Callable[[str, dict], Any]:
     return factory
 
 
-register_policy("constant-speed", _baseline_factory("ConstantSpeedPolicy"),
+def _baseline_sources(env_id: str, train_seed: int | None) -> list[str]:
+    return ["benchmarks/baselines.py"]
+
+
+register_policy("constant-speed", _baseline_factory("ConstantSpeedPolicy"), sources=_baseline_sources,
                 description="zero acceleration, lane keeping (the floor)")
-register_policy("idm-mobil", _baseline_factory("IDMMobilPolicy"),
+register_policy("idm-mobil", _baseline_factory("IDMMobilPolicy"), sources=_baseline_sources,
                 description="highway-env IDM + MOBIL on the observation (home-lane bias, oncoming check)")
-register_policy("frenet", _baseline_factory("FrenetLatticePolicy"),
+register_policy("frenet", _baseline_factory("FrenetLatticePolicy"), sources=_baseline_sources,
                 description="Werling et al. 2010 Frenet lattice (quintic d, quartic s), CV collision check")
 
 
@@ -260,12 +333,16 @@ def _planner_factory(cls_name: str) -> Callable[[str, dict], Any]:
     return factory
 
 
+def _planner_sources(env_id: str, train_seed: int | None) -> list[str]:
+    return ["planners"]  # the code and planners/data (the SVM selector)
+
+
 register_policy("heuristic", _planner_factory("HeuristicPerturbationPlanner"), kind="planner",
                 description="paper's pipeline, heuristic perturbation search (Table I baseline)",
-                availability=_planner_availability("HeuristicPerturbationPlanner"))
+                availability=_planner_availability("HeuristicPerturbationPlanner"), sources=_planner_sources)
 register_policy("paper", _planner_factory("PaperPlanner"), kind="planner",
                 description="paper's planner: RCS + SVM-reduced Bezier primitives + VO + SCP time scaling",
-                availability=_planner_availability("PaperPlanner"))
+                availability=_planner_availability("PaperPlanner"), sources=_planner_sources)
 
 
 # --------------------------------------------------------------------------- SB3 agents
@@ -405,7 +482,20 @@ def _rl_train_seeds(algo: str) -> Callable[[str], list[int]]:
     return seeds
 
 
+def _rl_sources(algo: str) -> Callable[[str, int | None], list[Path | str]]:
+    def sources(env_id: str, train_seed: int | None) -> list[Path | str]:
+        try:
+            path = find_checkpoint(algo, env_id, train_seed=train_seed)
+        except PolicyUnavailable:
+            return []  # nothing to run: the hash of the common sources only
+        # train.py: the pickled BoundsScaledExtractor the policy network runs is imported from there
+        return [path, path.with_name(path.stem + ".vecnormalize.pkl"), "benchmarks/train.py"]
+
+    return sources
+
+
 for _algo, (_cls, _action) in RL_ALGORITHMS.items():
     register_policy(_algo, _rl_factory(_algo), kind="rl", action_config=_action,
                     description=f"stable-baselines3 {_cls} checkpoints, one agent per training seed ({_action['action']})",
-                    availability=_rl_availability(_algo), train_seeds=_rl_train_seeds(_algo))
+                    availability=_rl_availability(_algo), train_seeds=_rl_train_seeds(_algo),
+                    sources=_rl_sources(_algo))

@@ -35,8 +35,11 @@ agents) has one checkpoint per training seed; a suite runs every training seed p
 ones asked for) on the same evaluation seeds, one row per (policy, env, seed, training seed).
 
 Cache. The per-episode CSV is the cache: rows whose (policy, env_id, seed, train_seed,
-config_hash) are already there are not recomputed; the file is rewritten through a temp file + ``os.replace``
-after every finished chunk, so an interrupted run leaves a valid CSV and resumes where it stopped.
+config_hash) are already there are not recomputed while their ``code_hash`` (the fingerprint of
+the env, runner and policy code, model files and package versions,
+:func:`benchmarks.policies.policy_code_hash`) equals the current one; a row computed by other
+code is recomputed. The file is rewritten through a temp file + ``os.replace`` after every
+finished chunk, so an interrupted run leaves a valid CSV and resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from benchmarks.policies import (check_train_seed, get_policy_spec, list_policies, make_policy, policy_availability,
-                                 policy_env_config, policy_train_seeds)
+                                 policy_code_hash, policy_env_config, policy_train_seeds)
 
 EVAL_SEED_BASE = 10_000
 """First evaluation seed; evaluation seeds are EVAL_SEED_BASE + seed + i."""
@@ -78,7 +81,7 @@ ROW_FIELDS = [
     "time_to_complete_s", "mean_speed_mps", "progress_m", "min_ttc_s",
     "max_abs_lat_acc_mps2", "max_abs_jerk_mps3", "comfort_fraction",
     "planning_time_median_s", "planning_time_p99_s", "fallbacks",
-    "steps", "return", "wall_time_s", "cpu_time_s", "version",
+    "steps", "return", "wall_time_s", "cpu_time_s", "version", "code_hash",
 ]
 """Column order of the per-episode CSV."""
 KEY_FIELDS = ("policy", "env_id", "seed", "train_seed", "config_hash")
@@ -89,9 +92,10 @@ BOOL_FIELDS = ("success", "collision", "offroad", "comfortable")
 INT_FIELDS = ("seed", "steps")
 OPTIONAL_INT_FIELDS = ("train_seed",)
 """Integer columns that are empty (None) where they do not apply."""
-LEGACY_OPTIONAL_FIELDS = ("train_seed",)
-"""Columns a CSV written before they existed may lack (read as None)."""
-STR_FIELDS = ("policy", "env_id", "config_hash", "outcome", "version")
+LEGACY_OPTIONAL_FIELDS = ("train_seed", "code_hash")
+"""Columns a CSV written before they existed may lack (read as None; a row without a code_hash is
+recomputed on resume)."""
+STR_FIELDS = ("policy", "env_id", "config_hash", "outcome", "version", "code_hash")
 
 __all__ = [
     "COMFORT_BOUNDS",
@@ -165,6 +169,10 @@ class EpisodeTask:
         """What one env + policy instance serves: the key without the evaluation seed."""
         policy, env_id, _, train_seed, chash = self.key()
         return policy, env_id, train_seed, chash
+
+    def code_hash(self) -> str:
+        """:func:`benchmarks.policies.policy_code_hash` of this task's policy, env and training seed."""
+        return policy_code_hash(self.policy, self.env_id, self.train_seed)
 
 
 # --------------------------------------------------------------------------- metrics
@@ -254,8 +262,8 @@ def _play(env: Any, policy: Any, seed: int) -> dict[str, Any]:
             "cpu_time_s": time.process_time() - cpu_start}
 
 
-def _row(task: EpisodeTask, metrics: dict[str, Any]) -> dict[str, Any]:
-    row = {**dict(zip(KEY_FIELDS, task.key())), "version": _version(), **metrics}
+def _row(task: EpisodeTask, metrics: dict[str, Any], code_hash: str) -> dict[str, Any]:
+    row = {**dict(zip(KEY_FIELDS, task.key())), "version": _version(), "code_hash": code_hash, **metrics}
     return {k: row[k] for k in ROW_FIELDS}
 
 
@@ -272,15 +280,15 @@ def run_episode(policy_name: str, env_id: str, seed: int, env_config: dict | Non
     env = _make_env(env_id, config)
     try:
         policy = _make_task_policy(task)
-        return _row(task, _play(env, policy, seed))
+        return _row(task, _play(env, policy, seed), task.code_hash())
     finally:
         env.close()
 
 
 # --------------------------------------------------------------------------- workers
 
-_WORKER_CACHE: dict[tuple[str, str, int | None, str], tuple[Any, Any]] = {}
-"""Per-process :meth:`EpisodeTask.group` -> (env, policy): built once per worker."""
+_WORKER_CACHE: dict[tuple[str, str, int | None, str], tuple[Any, Any, str]] = {}
+"""Per-process :meth:`EpisodeTask.group` -> (env, policy, code hash): built once per worker."""
 
 
 def _worker_init() -> None:
@@ -297,15 +305,15 @@ def run_chunk(tasks: Sequence[EpisodeTask], cache: dict | None = None) -> list[d
     for task in tasks:
         key = task.group()
         if key not in cache:
-            cache[key] = (_make_env(task.env_id, task.effective_config()), _make_task_policy(task))
-        env, policy = cache[key]
+            cache[key] = (_make_env(task.env_id, task.effective_config()), _make_task_policy(task), task.code_hash())
+        env, policy, code_hash = cache[key]
         try:
             metrics = _play(env, policy, task.seed)
         except Exception as exc:  # name the episode: a worker's traceback alone does not
             trained = "" if task.train_seed is None else f" (training seed {task.train_seed})"
             raise RuntimeError(f"episode failed: policy {task.policy!r}{trained} on {task.env_id!r}, seed {task.seed}: "
                                f"{type(exc).__name__}: {exc}") from exc
-        rows.append(_row(task, metrics))
+        rows.append(_row(task, metrics, code_hash))
     return rows
 
 
@@ -343,7 +351,7 @@ def _local_backend(chunks: list[list[EpisodeTask]], workers: int) -> Iterable[li
             for chunk in chunks:
                 yield run_chunk(chunk, cache)
         finally:
-            for env, _ in cache.values():
+            for env, *_ in cache.values():
                 env.close()
         return
     # spawn, not fork: a forked torch (SB3 agents) can deadlock, and fresh workers match ray's.
@@ -483,7 +491,8 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
     ``train_seeds`` when given; others ignore ``train_seeds``), each on the same evaluation seeds.
     Unavailable policies (:func:`benchmarks.policies.policy_availability`, or none of the asked
     training seeds present) are skipped with a note through ``log``. Rows already in the CSV are
-    reused unless ``fresh`` (then recomputed); rows of other suites in the same CSV are kept,
+    reused unless ``fresh`` or their ``code_hash`` differs from the current
+    :meth:`EpisodeTask.code_hash` (then recomputed); rows of other suites in the same CSV are kept,
     except rows of a trained policy without a training seed (a CSV from before the
     ``train_seed`` column: which checkpoint they came from is unknown), which are dropped.
     """
@@ -520,7 +529,14 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
     table = {row_key(r): r for r in existing}
     for row in legacy:
         del table[row_key(row)]
-    todo = list(tasks) if fresh else [t for t in tasks if t.key() not in table]
+    current = {t.group(): t.code_hash() for t in {t.group(): t for t in tasks}.values()}
+    stale = [t for t in tasks if t.key() in table and table[t.key()]["code_hash"] != current[t.group()]]
+    if stale and not fresh:
+        log(f"[overtake-bench] recomputing {len(stale)} cached episodes of "
+            f"{', '.join(sorted({t.policy for t in stale}))}: computed by other code, model files or package "
+            f"versions (code_hash differs)")
+    stale_keys = {t.key() for t in stale}
+    todo = list(tasks) if fresh else [t for t in tasks if t.key() not in table or t.key() in stale_keys]
     cached = len(tasks) - len(todo)
     if cached:
         log(f"[overtake-bench] {cached} of {len(tasks)} episodes found in {csv_path}; running {len(todo)}")

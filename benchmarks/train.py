@@ -35,7 +35,6 @@ import os
 import platform
 import sys
 import time
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -46,7 +45,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from benchmarks.policies import RL_ALGORITHMS
+from benchmarks.policies import RL_ALGORITHMS, distribution_versions
 
 EVAL_SEED_BASE = 10_000
 """First evaluation seed (``benchmarks.runner.EVAL_SEED_BASE``); evaluation uses 10_000 + i."""
@@ -286,13 +285,8 @@ def evaluate(model: Any, env_id: str, env_config: dict, episodes: int = 100,
 
 def package_versions() -> dict[str, str]:
     """Installed versions of the packages a checkpoint depends on."""
-    versions = {"python": platform.python_version()}
-    for dist in ("stable-baselines3", "torch", "gymnasium", "highway-env", "overtake-env", "numpy"):
-        try:
-            versions[dist] = importlib_metadata.version(dist)
-        except importlib_metadata.PackageNotFoundError:
-            versions[dist] = "not installed"
-    return versions
+    return {"python": platform.python_version(),
+            **distribution_versions(("stable-baselines3", "torch", "gymnasium", "highway-env", "overtake-env", "numpy"))}
 
 
 def _json_safe(value: Any) -> Any:

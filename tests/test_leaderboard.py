@@ -40,7 +40,7 @@ def _synthetic_row(policy: str, env_id: str, seed: int, success: bool, collision
                outcome="success" if success else "collision",
                success=success, collision=collision, offroad=False, comfortable=success,
                time_to_complete_s=t if success else math.nan, min_ttc_s=math.inf if success else 0.0,
-               steps=10, version="0")
+               steps=10, version="0", code_hash="x")
     return row
 
 
@@ -299,7 +299,8 @@ def test_rl_checkpoint_loads_and_runs(tmp_path: Path, monkeypatch: pytest.Monkey
     tasks = [R.EpisodeTask("ppo", "overtake-v0", 10_000, {"duration": 2.0}, t) for t in (2, 10)]
     serial = R.run_episodes(tasks, progress=False)
     assert [r["train_seed"] for r in serial] == [2, 10]
-    assert _same_row(dict(serial[0], train_seed=10), serial[1])  # same weights, same episode
+    # same weights, same episode (the code hash names the checkpoint file, so it differs)
+    assert _same_row(dict(serial[0], train_seed=10, code_hash=serial[1]["code_hash"]), serial[1])
     (tmp_path / "ppo-overtake-v0-seed2.json").write_text(json.dumps({"env_id": "overtake-dense-v0"}))
     with pytest.raises(ValueError, match="env_id"):
         P.make_policy("ppo", "overtake-v0")
@@ -413,6 +414,7 @@ def test_legacy_csv_without_train_seed(tmp_path: Path, fake_trained_policy) -> N
     rows = [_synthetic_row("constant-speed", "overtake-v0", 10_000, False, True, 0.0),
             _synthetic_row("fake-rl-test", "overtake-v0", 10_000, True, False, 1.0)]
     rows[0]["config_hash"] = R.config_hash(P.policy_env_config("constant-speed"))
+    rows[0]["code_hash"] = P.policy_code_hash("constant-speed", "overtake-v0")
     path = tmp_path / "old.csv"
     with path.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=[f for f in R.ROW_FIELDS if f != "train_seed"], extrasaction="ignore")
@@ -426,6 +428,80 @@ def test_legacy_csv_without_train_seed(tmp_path: Path, fake_trained_policy) -> N
     assert any("dropping 1 rows of fake-rl-test" in n for n in notes)
     assert sorted((r["policy"], r["train_seed"] if r["train_seed"] is not None else -1) for r in R.read_rows(path)) == [
         ("constant-speed", -1), ("fake-rl-test", 0), ("fake-rl-test", 1), ("fake-rl-test", 2)]
+
+
+def test_files_fingerprint_sees_bytes_names_and_missing_files(tmp_path: Path) -> None:
+    pkg = tmp_path / "pkg"
+    (pkg / "__pycache__").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "data.bin").write_bytes(b"\x00\x01")
+    base = P.files_fingerprint(["pkg"], root=tmp_path)
+    assert len(base) == 12 and base == P.files_fingerprint([pkg], root=tmp_path)  # relative or absolute
+    (pkg / "__pycache__" / "a.cpython-312.pyc").write_bytes(b"compiled")
+    (pkg / ".hidden").write_text("editor state")
+    assert P.files_fingerprint(["pkg"], root=tmp_path) == base  # caches and hidden files do not count
+    (pkg / "a.py").write_text("x = 2\n")
+    changed = P.files_fingerprint(["pkg"], root=tmp_path)
+    assert changed != base
+    (pkg / "a.py").write_text("x = 1\n")
+    assert P.files_fingerprint(["pkg"], root=tmp_path) == base
+    (pkg / "a.py").rename(pkg / "b.py")  # same bytes, another name
+    assert P.files_fingerprint(["pkg"], root=tmp_path) != base
+    (pkg / "b.py").rename(pkg / "a.py")
+    assert P.files_fingerprint(["pkg", "pkg/a.py"], root=tmp_path) == base  # a file listed twice counts once
+    assert P.files_fingerprint(["pkg", "extra.pkl"], root=tmp_path) != base  # a missing file is part of it
+    (tmp_path / "extra.pkl").write_bytes(b"")
+    assert P.files_fingerprint(["pkg", "extra.pkl"], root=tmp_path) not in (base, P.files_fingerprint(["pkg", "nope"], root=tmp_path))
+    assert P.files_fingerprint(["pkg"], extra={"torch": "1"}, root=tmp_path) != P.files_fingerprint(
+        ["pkg"], extra={"torch": "2"}, root=tmp_path)
+
+
+def test_policy_code_hash_of_the_registered_policies() -> None:
+    h = P.policy_code_hash
+    # The three baselines share their module; the two planners share planners/; each checkpoint differs.
+    assert h("constant-speed", "overtake-v0") == h("frenet", "overtake-dense-v0")
+    assert h("paper", "overtake-v0") == h("heuristic", "overtake-v0") != h("frenet", "overtake-v0")
+    seeds = P.policy_train_seeds("ppo", "overtake-v0")
+    if len(seeds) >= 2:
+        assert h("ppo", "overtake-v0", seeds[0]) != h("ppo", "overtake-v0", seeds[1])
+        assert h("ppo", "overtake-v0", None) == h("ppo", "overtake-v0", seeds[0])  # None: the lowest seed
+    with pytest.raises(ValueError, match="unknown policy"):
+        h("nope", "overtake-v0")
+    with pytest.raises(TypeError, match="sources"):
+        P.register_policy("bad-sources-test", lambda e, c: None, description="", sources=["x.py"])
+
+
+def test_changed_policy_code_recomputes_cached_rows(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    source = tmp_path / "my_policy.py"
+    source.write_text("GAIN = 1\n")
+    P.register_policy("code-test", P._baseline_factory("ConstantSpeedPolicy"), description="", overwrite=True,
+                      sources=lambda env_id, train_seed: [source])
+    calls = []
+    real_play = R._play
+    monkeypatch.setattr(R, "_play", lambda env, policy, seed: calls.append(seed) or real_play(env, policy, seed))
+    path, notes = tmp_path / "lb.csv", []
+    run = dict(env_config={"duration": 2.0}, csv_path=path, progress=False, log=notes.append)
+    try:
+        first = R.run_suite(["code-test", "constant-speed"], ["overtake-v0"], 2, **run)
+        assert first.computed == 4 and {r["code_hash"] for r in first.rows} == {
+            P.policy_code_hash("code-test", "overtake-v0"), P.policy_code_hash("constant-speed", "overtake-v0")}
+        assert R.run_suite(["code-test", "constant-speed"], ["overtake-v0"], 2, **run).cached == 4
+        source.write_text("GAIN = 2\n")  # the policy's code changed: only its rows are recomputed
+        calls.clear()
+        third = R.run_suite(["code-test", "constant-speed"], ["overtake-v0"], 2, **run)
+        assert third.computed == 2 and third.cached == 2 and calls == [10_000, 10_001]
+        assert any("recomputing 2 cached episodes of code-test" in n for n in notes)
+        assert {r["code_hash"] for r in R.read_rows(path) if r["policy"] == "code-test"} == {
+            P.policy_code_hash("code-test", "overtake-v0")}
+        assert len(R.read_rows(path)) == 4
+        # A row without a code hash (a CSV from before the column) is recomputed too.
+        rows = R.read_rows(path)
+        rows[0]["code_hash"] = None
+        R.write_rows_atomic(path, rows)
+        assert R.read_rows(path)[0]["code_hash"] == ""
+        assert R.run_suite(["code-test", "constant-speed"], ["overtake-v0"], 2, **run).computed == 1
+    finally:
+        P._REGISTRY.pop("code-test")
 
 
 # --------------------------------------------------------------------------- CLI
