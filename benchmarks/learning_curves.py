@@ -4,6 +4,7 @@ Run::
 
     python -m benchmarks.learning_curves [--logs results/models/logs] [--out results/models/learning_curves.png]
     python -m benchmarks.learning_curves --table   # the checkpoints' evaluation table (README)
+    python -m benchmarks.learning_curves --plateau # has each curve flattened? (README)
 
 Reads ``<logs>/<algo>-<env_id>-seed<k>/*.monitor.csv`` (written by :mod:`benchmarks.train`),
 orders each run's episodes by their end time across the training envs, and plots the rolling
@@ -12,6 +13,11 @@ steps: one column per env id, one colour per algorithm; with several seeds the l
 over seeds (on a common step grid) and the band their min..max. These are *training* curves
 (stochastic policies, exploration noise, training seeds); the deterministic evaluation on the
 held-out seeds is in each checkpoint's metadata json.
+
+Plateau check (``--plateau``, :func:`plateau_table`): per algo x env, the training success rate
+of the episodes ending in the last :data:`PLATEAU_FRACTION` of the budget against the same-length
+stretch before it, averaged over seeds; the curve counts as flattened when the change is within
+:data:`PLATEAU_TOLERANCE` (success points) for the seed mean.
 """
 
 from __future__ import annotations
@@ -29,8 +35,14 @@ DEFAULT_LOGS = REPO_ROOT / "results" / "models" / "logs"
 DEFAULT_OUT = REPO_ROOT / "results" / "models" / "learning_curves.png"
 RUN_PATTERN = re.compile(r"(?P<algo>[a-z0-9]+)-(?P<env_id>.+)-seed(?P<seed>\d+)")
 COLORS = {"ppo": "tab:blue", "sac": "tab:orange", "dqn": "tab:green"}
+PLATEAU_FRACTION = 0.2
+"""Share of the training budget compared with the stretch before it by the plateau check."""
+PLATEAU_TOLERANCE = 0.05
+"""Largest change of the training success rate (seed mean) between the two stretches that still
+counts as flattened."""
 
-__all__ = ["RunCurve", "evaluation_table", "load_run", "load_runs", "plot_learning_curves", "rolling_mean", "main"]
+__all__ = ["PLATEAU_FRACTION", "PLATEAU_TOLERANCE", "RunCurve", "evaluation_table", "load_run", "load_runs",
+           "plateau_change", "plateau_table", "plot_learning_curves", "rolling_mean", "main"]
 
 
 @dataclass(frozen=True)
@@ -139,6 +151,44 @@ def plot_learning_curves(runs: Sequence[RunCurve], out: Path, window: int = 100,
     return out
 
 
+def plateau_change(steps: np.ndarray, values: np.ndarray, fraction: float = PLATEAU_FRACTION) -> tuple[float, float]:
+    """(mean of ``values`` over the episodes ending in the last ``fraction`` of the steps, mean over
+    the ``fraction`` before that); NaN where a stretch has no episode."""
+    if not 0.0 < fraction <= 0.5:
+        raise ValueError(f"fraction must be in (0, 0.5], got {fraction!r}")
+    steps = np.asarray(steps, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    if steps.shape != values.shape or steps.ndim != 1 or not len(steps):
+        raise ValueError("steps and values must be equal-length non-empty 1-D arrays")
+    end = float(steps[-1])
+    edges = (end * (1.0 - 2.0 * fraction), end * (1.0 - fraction), end)
+    previous = values[(steps > edges[0]) & (steps <= edges[1])]
+    last = values[(steps > edges[1]) & (steps <= edges[2])]
+    mean = lambda v: float(v.mean()) if len(v) else float("nan")  # noqa: E731
+    return mean(last), mean(previous)
+
+
+def plateau_table(runs: Sequence[RunCurve], fraction: float = PLATEAU_FRACTION,
+                  tolerance: float = PLATEAU_TOLERANCE) -> str:
+    """Markdown table per algo x env: seeds, budget, training success rate in the last ``fraction``
+    of the budget and in the stretch before (seed means), the change and whether it is within
+    ``tolerance`` (flattened)."""
+    groups: dict[tuple[str, str], list[RunCurve]] = {}
+    for r in runs:
+        groups.setdefault((r.algo, r.env_id), []).append(r)
+    pct = round(100 * fraction)
+    lines = [f"| algo | env | seeds | steps | success, last {pct} % | success, {pct} % before | change | flattened |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (algo, env_id), group in sorted(groups.items()):
+        last, previous = np.mean([plateau_change(r.steps, r.success, fraction) for r in group], axis=0)
+        change = last - previous
+        flat = "yes" if abs(change) <= tolerance else "no (rising)" if change > 0 else "no (falling)"
+        budget = "/".join(sorted({f"{int(r.steps[-1]) // 1000}k" for r in group}))
+        lines.append(f"| {algo} | {env_id} | {','.join(str(r.seed) for r in group)} | {budget} | {last:.2f} | "
+                     f"{previous:.2f} | {change:+.2f} | {flat} |")
+    return "\n".join(lines)
+
+
 def evaluation_table(models: Path) -> str:
     """Markdown table of every checkpoint's metadata (``<algo>-<env_id>-seed<k>.json``): steps,
     wall time and the deterministic held-out evaluation written by :mod:`benchmarks.train`."""
@@ -166,9 +216,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--dpi", type=int, default=120, help="figure DPI (default 120)")
     parser.add_argument("--table", action="store_true",
                         help="print the evaluation table of the checkpoints' metadata (the README's RL table) and exit")
+    parser.add_argument("--plateau", action="store_true",
+                        help=f"print the plateau check (training success, last {PLATEAU_FRACTION:.0%} of the budget vs "
+                             f"the {PLATEAU_FRACTION:.0%} before, tolerance {PLATEAU_TOLERANCE}) and exit")
     args = parser.parse_args(argv)
     if args.table:
         print(evaluation_table(args.logs.parent))
+        return 0
+    if args.plateau:
+        print(plateau_table(load_runs(args.logs)))
         return 0
     runs = load_runs(args.logs)
     path = plot_learning_curves(runs, args.out, args.window, args.dpi)

@@ -4,6 +4,7 @@ learning-curve reading, and the shipped checkpoints under results/models."""
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -236,3 +237,27 @@ def test_evaluation_table_reads_the_checkpoint_metadata(tmp_path):
     (tmp_path / "notes.json").write_text("{}")  # not a checkpoint's metadata: ignored
     table = evaluation_table(tmp_path)
     assert table.splitlines()[2] == "| ppo | overtake-v0 | 2 | 1000 | 1.5 | 0.50 | 0.25 |" and len(table.splitlines()) == 3
+
+
+def test_plateau_check_compares_the_last_stretch_with_the_one_before():
+    steps = np.arange(1, 101) * 10  # 100 episodes of 10 steps, budget 1000 steps
+    rising = (np.arange(100) >= 70).astype(float)  # successes from episode 70 on
+    last, previous = learning_curves.plateau_change(steps, rising, 0.2)
+    # last 20 %: steps in (800, 1000] = episodes 80..99, all successes; before: (600, 800] = 60..79, half.
+    assert (last, previous) == (1.0, 0.5)
+    assert learning_curves.plateau_change(steps, np.full(100, 0.3), 0.2) == pytest.approx((0.3, 0.3))
+    nan_last, nan_prev = learning_curves.plateau_change(np.array([1000.0]), np.array([1.0]), 0.2)
+    assert nan_last == 1.0 and math.isnan(nan_prev)  # no episode in the earlier stretch
+    for bad in (0.0, 0.6):
+        with pytest.raises(ValueError, match="fraction"):
+            learning_curves.plateau_change(steps, rising, bad)
+    with pytest.raises(ValueError, match="equal-length"):
+        learning_curves.plateau_change(steps, rising[:-1])
+    flat = learning_curves.RunCurve("ppo", "overtake-v0", 0, steps, np.zeros(100), np.full(100, 0.5))
+    flat2 = learning_curves.RunCurve("ppo", "overtake-v0", 1, steps, np.zeros(100), np.full(100, 0.52))
+    up = learning_curves.RunCurve("dqn", "overtake-v0", 0, steps, np.zeros(100), rising)
+    down = learning_curves.RunCurve("sac", "overtake-v0", 0, steps, np.zeros(100), 1.0 - rising)
+    table = learning_curves.plateau_table([up, flat, flat2, down]).splitlines()
+    assert table[2] == "| dqn | overtake-v0 | 0 | 1k | 1.00 | 0.50 | +0.50 | no (rising) |"
+    assert table[3] == "| ppo | overtake-v0 | 0,1 | 1k | 0.51 | 0.51 | +0.00 | yes |"
+    assert table[4] == "| sac | overtake-v0 | 0 | 1k | 0.00 | 0.50 | -0.50 | no (falling) |"
