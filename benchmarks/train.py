@@ -72,10 +72,14 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     },
     # Off-policy, one gradient step per env step (SB3 defaults except nets 128x128 and batch 128:
     # an update measured 10.5 ms against 28 ms for 256x256/256 on the loaded 2-core machine, and
-    # the checkpoint stays ~1 MB).
+    # the checkpoint stays ~1 MB). 10-step returns (SB3's NStepReplayBuffer): the success bonus
+    # comes ~40 steps after the lane change starts; measured on overtake-v0, run seed 1, 60k steps,
+    # deterministic success on 50 evaluation seeds: n_steps 10 -> 0.36 (training 0.16), n_steps 1
+    # (the earlier default) -> 0.00 even at 100k, n_steps 20 -> 0.00, gSDE (log_std_init -2, with
+    # or without n_steps 10) -> 0.00-0.12.
     "sac": {
         "learning_rate": 3e-4, "buffer_size": 200_000, "learning_starts": 5_000, "batch_size": 128,
-        "tau": 0.005, "gamma": 0.99, "train_freq": 1, "gradient_steps": 1, "ent_coef": "auto",
+        "tau": 0.005, "gamma": 0.99, "train_freq": 1, "gradient_steps": 1, "ent_coef": "auto", "n_steps": 10,
         "policy_kwargs": {"net_arch": [128, 128]},
     },
     # Discrete meta-actions at 10 Hz: a lane change spans ~10-20 decisions, hence gamma 0.99.
