@@ -47,7 +47,10 @@ ACTION_DISCRETE_META = {"action": {"type": "discrete_meta"}}
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 TRAIN_STEPS = {"ppo": 300_000, "sac": 100_000, "dqn": 200_000}
-"""Training budget per algorithm that the shipped checkpoints used (``steps`` in their metadata)."""
+"""Training budget per algorithm that the shipped checkpoints used (``steps`` in their metadata),
+except where :data:`TRAIN_STEPS_PER_ENV` says otherwise."""
+TRAIN_STEPS_PER_ENV = {("dqn", "overtake-dense-v0"): 400_000}
+"""(algo, env id) pairs whose shipped checkpoints trained longer (the DQN curve still rose at 200k)."""
 TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --steps {steps} --seed {seed}"
 """How to produce a missing RL checkpoint (quoted in error messages; see :func:`train_command`)."""
 MIN_TRAIN_SEEDS = 3
@@ -82,6 +85,7 @@ __all__ = [
     "policy_train_seeds",
     "register_policy",
     "train_command",
+    "train_steps",
 ]
 
 
@@ -356,12 +360,18 @@ def models_dir() -> Path:
     return Path(os.environ.get("OVERTAKE_MODELS_DIR", REPO_ROOT / "results" / "models"))
 
 
-def train_command(algo: str, env_id: str, seed: int = 0) -> str:
-    """The command that trains the checkpoint ``<algo>-<env_id>-seed<seed>.zip`` with the budget
-    of the shipped checkpoints (:data:`TRAIN_STEPS`)."""
+def train_steps(algo: str, env_id: str) -> int:
+    """The training budget of the shipped ``algo`` checkpoints on ``env_id``."""
     if algo not in TRAIN_STEPS:
         raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(TRAIN_STEPS)}")
-    return TRAIN_COMMAND.format(algo=algo, env_id=env_id, steps=TRAIN_STEPS[algo], seed=check_train_seed(seed))
+    return TRAIN_STEPS_PER_ENV.get((algo, env_id), TRAIN_STEPS[algo])
+
+
+def train_command(algo: str, env_id: str, seed: int = 0) -> str:
+    """The command that trains the checkpoint ``<algo>-<env_id>-seed<seed>.zip`` with the budget
+    of the shipped checkpoints (:func:`train_steps`)."""
+    steps = train_steps(algo, env_id)
+    return TRAIN_COMMAND.format(algo=algo, env_id=env_id, steps=steps, seed=check_train_seed(seed))
 
 
 def find_checkpoints(algo: str, env_id: str, directory: Path | None = None) -> dict[int, Path]:
