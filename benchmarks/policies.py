@@ -237,11 +237,11 @@ def _files_below(path: Path) -> list[Path]:
 
 def files_fingerprint(paths: Iterable[str | Path], extra: dict[str, str] | None = None,
                       root: Path = REPO_ROOT) -> str:
-    """12-hex-digit SHA-1 over the names (relative to ``root`` where below it, else the bare file
-    name, so a models folder can move) and bytes of the
-    files in ``paths`` (a folder: every file below it except ``__pycache__``, ``*.pyc`` and hidden ones), in sorted order,
-    plus the ``extra`` key/value pairs. A missing path hashes as missing, so adding it changes
-    the result."""
+    """12-hex-digit SHA-1 over the names and bytes of the files in ``paths``, in sorted order, plus
+    the ``extra`` key/value pairs. A folder stands for every file below it except ``__pycache__``,
+    ``*.pyc`` and hidden ones; a name is taken relative to ``root`` where the file is below it,
+    else the bare file name (so a models folder can move); a missing path hashes as missing, so
+    adding it changes the result."""
     digest = hashlib.sha1()
     files = sorted({f for p in paths for f in _files_below(Path(root) / p)})
     for f in files:
