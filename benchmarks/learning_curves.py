@@ -15,9 +15,10 @@ over seeds (on a common step grid) and the band their min..max. These are *train
 held-out seeds is in each checkpoint's metadata json.
 
 Plateau check (``--plateau``, :func:`plateau_table`): per algo x env, the training success rate
-of the episodes ending in the last :data:`PLATEAU_FRACTION` of the budget against the same-length
-stretch before it, averaged over seeds; the curve counts as flattened when the change is within
-:data:`PLATEAU_TOLERANCE` (success points) for the seed mean.
+and episode reward of the episodes ending in the last :data:`PLATEAU_FRACTION` of the budget
+against the same-length stretch before it, averaged over seeds; the curve counts as flattened
+when the success rate changed by at most :data:`PLATEAU_TOLERANCE` and the reward by at most
+:data:`PLATEAU_REWARD_TOLERANCE` (a success rate stuck at 0 while the reward still climbs is not flat).
 """
 
 from __future__ import annotations
@@ -40,8 +41,11 @@ PLATEAU_FRACTION = 0.2
 PLATEAU_TOLERANCE = 0.05
 """Largest change of the training success rate (seed mean) between the two stretches that still
 counts as flattened."""
+PLATEAU_REWARD_TOLERANCE = 0.1
+"""Largest change of the mean episode reward (seed mean; a success earns ~2, a crash -2) that
+still counts as flattened."""
 
-__all__ = ["PLATEAU_FRACTION", "PLATEAU_TOLERANCE", "RunCurve", "evaluation_table", "load_run", "load_runs",
+__all__ = ["PLATEAU_FRACTION", "PLATEAU_REWARD_TOLERANCE", "PLATEAU_TOLERANCE", "RunCurve", "evaluation_table", "load_run", "load_runs",
            "plateau_change", "plateau_table", "plot_learning_curves", "rolling_mean", "main"]
 
 
@@ -169,23 +173,29 @@ def plateau_change(steps: np.ndarray, values: np.ndarray, fraction: float = PLAT
 
 
 def plateau_table(runs: Sequence[RunCurve], fraction: float = PLATEAU_FRACTION,
-                  tolerance: float = PLATEAU_TOLERANCE) -> str:
+                  tolerance: float = PLATEAU_TOLERANCE, reward_tolerance: float = PLATEAU_REWARD_TOLERANCE) -> str:
     """Markdown table per algo x env: seeds, budget, training success rate in the last ``fraction``
-    of the budget and in the stretch before (seed means), the change and whether it is within
-    ``tolerance`` (flattened)."""
+    of the budget and in the stretch before (seed means), its change, the change of the mean
+    episode reward, and whether both are within ``tolerance`` / ``reward_tolerance`` (flattened)."""
     groups: dict[tuple[str, str], list[RunCurve]] = {}
     for r in runs:
         groups.setdefault((r.algo, r.env_id), []).append(r)
     pct = round(100 * fraction)
-    lines = [f"| algo | env | seeds | steps | success, last {pct} % | success, {pct} % before | change | flattened |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [f"| algo | env | seeds | steps | success, last {pct} % | success, {pct} % before | change | "
+             "reward change | flattened |", "|---|---|---|---|---|---|---|---|---|"]
     for (algo, env_id), group in sorted(groups.items()):
         last, previous = np.mean([plateau_change(r.steps, r.success, fraction) for r in group], axis=0)
-        change = last - previous
-        flat = "yes" if abs(change) <= tolerance else "no (rising)" if change > 0 else "no (falling)"
+        reward_last, reward_previous = np.mean([plateau_change(r.steps, r.reward, fraction) for r in group], axis=0)
+        change, reward_change = last - previous, reward_last - reward_previous
+        if abs(change) > tolerance:
+            flat = "no (success rising)" if change > 0 else "no (success falling)"
+        elif abs(reward_change) > reward_tolerance:
+            flat = "no (reward rising)" if reward_change > 0 else "no (reward falling)"
+        else:
+            flat = "yes"
         budget = "/".join(sorted({f"{int(r.steps[-1]) // 1000}k" for r in group}))
         lines.append(f"| {algo} | {env_id} | {','.join(str(r.seed) for r in group)} | {budget} | {last:.2f} | "
-                     f"{previous:.2f} | {change:+.2f} | {flat} |")
+                     f"{previous:.2f} | {change:+.2f} | {reward_change:+.2f} | {flat} |")
     return "\n".join(lines)
 
 
@@ -217,8 +227,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--table", action="store_true",
                         help="print the evaluation table of the checkpoints' metadata (the README's RL table) and exit")
     parser.add_argument("--plateau", action="store_true",
-                        help=f"print the plateau check (training success, last {PLATEAU_FRACTION:.0%} of the budget vs "
-                             f"the {PLATEAU_FRACTION:.0%} before, tolerance {PLATEAU_TOLERANCE}) and exit")
+                        help=f"print the plateau check (training success and reward, last {PLATEAU_FRACTION:.0%} of "
+                             f"the budget vs the {PLATEAU_FRACTION:.0%} before, tolerances {PLATEAU_TOLERANCE} and "
+                             f"{PLATEAU_REWARD_TOLERANCE}) and exit")
     args = parser.parse_args(argv)
     if args.table:
         print(evaluation_table(args.logs.parent))

@@ -257,7 +257,10 @@ def test_plateau_check_compares_the_last_stretch_with_the_one_before():
     flat2 = learning_curves.RunCurve("ppo", "overtake-v0", 1, steps, np.zeros(100), np.full(100, 0.52))
     up = learning_curves.RunCurve("dqn", "overtake-v0", 0, steps, np.zeros(100), rising)
     down = learning_curves.RunCurve("sac", "overtake-v0", 0, steps, np.zeros(100), 1.0 - rising)
-    table = learning_curves.plateau_table([up, flat, flat2, down]).splitlines()
-    assert table[2] == "| dqn | overtake-v0 | 0 | 1k | 1.00 | 0.50 | +0.50 | no (rising) |"
-    assert table[3] == "| ppo | overtake-v0 | 0,1 | 1k | 0.51 | 0.51 | +0.00 | yes |"
-    assert table[4] == "| sac | overtake-v0 | 0 | 1k | 0.00 | 0.50 | -0.50 | no (falling) |"
+    # success stuck at 0 while the reward still climbs (1.0 before, 1.2 in the last stretch): not flat
+    climbing = learning_curves.RunCurve("sac", "overtake-twoway-v0", 0, steps, rising * 0.4 + 0.8, np.zeros(100))
+    table = learning_curves.plateau_table([up, flat, flat2, down, climbing]).splitlines()
+    assert table[2] == "| dqn | overtake-v0 | 0 | 1k | 1.00 | 0.50 | +0.50 | +0.00 | no (success rising) |"
+    assert table[3] == "| ppo | overtake-v0 | 0,1 | 1k | 0.51 | 0.51 | +0.00 | +0.00 | yes |"
+    assert table[4] == "| sac | overtake-twoway-v0 | 0 | 1k | 0.00 | 0.00 | +0.00 | +0.20 | no (reward rising) |"
+    assert table[5] == "| sac | overtake-v0 | 0 | 1k | 0.00 | 0.50 | -0.50 | +0.00 | no (success falling) |"
