@@ -31,6 +31,7 @@ import hashlib
 import json
 import os
 import re
+import warnings
 from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -466,7 +467,12 @@ def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | N
     import torch
 
     torch.set_num_threads(1)  # one episode per worker process; avoid oversubscribing the cores
-    model = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(path), device="cpu")
+    with warnings.catch_warnings():
+        # A checkpoint trained with n-step returns stores replay_buffer_class=NStepReplayBuffer with
+        # its n_steps/gamma kwargs; SB3 then warns on load that n_steps "is ignored" (the buffer is
+        # already set up right, and predict never uses it).
+        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
+        model = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(path), device="cpu")
     obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
     stats = path.with_name(path.stem + ".vecnormalize.pkl")
     if stats.is_file():
