@@ -433,6 +433,11 @@ class SB3Policy:
         return self.model.predict(o, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
+def _vecnormalize_path(checkpoint: Path) -> Path:
+    """``<stem>.vecnormalize.pkl`` next to a checkpoint: its optional VecNormalize statistics."""
+    return checkpoint.with_name(checkpoint.stem + ".vecnormalize.pkl")
+
+
 def _rl_availability(algo: str) -> Callable[[str], str | None]:
     def check(env_id: str) -> str | None:
         try:
@@ -474,7 +479,7 @@ def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | N
         warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
         model = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(path), device="cpu")
     obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
-    stats = path.with_name(path.stem + ".vecnormalize.pkl")
+    stats = _vecnormalize_path(path)
     if stats.is_file():
         import pickle
 
@@ -505,7 +510,7 @@ def _rl_sources(algo: str) -> Callable[[str, int | None], list[Path | str]]:
         except PolicyUnavailable:
             return []  # nothing to run: the hash of the common sources only
         # train.py: the pickled BoundsScaledExtractor the policy network runs is imported from there
-        return [path, path.with_name(path.stem + ".vecnormalize.pkl"), "benchmarks/train.py"]
+        return [path, _vecnormalize_path(path), "benchmarks/train.py"]
 
     return sources
 
