@@ -430,6 +430,34 @@ def test_legacy_csv_without_train_seed(tmp_path: Path, fake_trained_policy) -> N
         ("constant-speed", -1), ("fake-rl-test", 0), ("fake-rl-test", 1), ("fake-rl-test", 2)]
 
 
+def test_vecnormalize_statistics_are_applied_and_hashed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    import overtake_env  # noqa: F401  (registers the ids)
+
+    config = P.policy_env_config("ppo")
+    env = gym.make("overtake-v0", config=config)
+    PPO("MlpPolicy", env, n_steps=8, batch_size=8, seed=0, device="cpu",
+        policy_kwargs={"net_arch": [8]}).save(tmp_path / "ppo-overtake-v0-seed0.zip")
+    monkeypatch.setenv("OVERTAKE_MODELS_DIR", str(tmp_path))
+    without = P.policy_code_hash("ppo", "overtake-v0", 0)
+    assert P.make_policy("ppo", "overtake-v0", train_seed=0).obs_rms is None
+    vec = VecNormalize(DummyVecEnv([lambda: gym.make("overtake-v0", config=config)]), clip_obs=5.0)
+    vec.obs_rms.mean[:] = 1.0
+    vec.obs_rms.var[:] = 4.0
+    vec.save(str(tmp_path / "ppo-overtake-v0-seed0.vecnormalize.pkl"))
+    assert P.policy_code_hash("ppo", "overtake-v0", 0) != without  # the statistics are part of the hash
+    policy = P.make_policy("ppo", "overtake-v0", train_seed=0)
+    assert policy.clip_obs == 5.0
+    seen = []
+    monkeypatch.setattr(policy.model, "predict", lambda o, **kw: seen.append(o) or (np.zeros(2, np.float32), None))
+    obs, _ = env.reset(seed=10_000)
+    policy.predict(obs)
+    np.testing.assert_allclose(seen[0], np.clip((obs - 1.0) / np.sqrt(4.0 + policy.epsilon), -5.0, 5.0), rtol=1e-6)
+
+
 def test_files_fingerprint_sees_bytes_names_and_missing_files(tmp_path: Path) -> None:
     pkg = tmp_path / "pkg"
     (pkg / "__pycache__").mkdir(parents=True)
