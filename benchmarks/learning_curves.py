@@ -227,8 +227,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--table", action="store_true",
                         help="print the evaluation table of the checkpoints' metadata (the README's RL table) and exit")
     parser.add_argument("--plateau", action="store_true",
-                        help=f"print the plateau check (training success and reward, last {PLATEAU_FRACTION:.0%} of "
-                             f"the budget vs the {PLATEAU_FRACTION:.0%} before, tolerances {PLATEAU_TOLERANCE} and "
+                        help=f"print the plateau check (training success and reward, last {PLATEAU_FRACTION:.0%}% of "
+                             f"the budget vs the {PLATEAU_FRACTION:.0%}% before, tolerances {PLATEAU_TOLERANCE} and "
                              f"{PLATEAU_REWARD_TOLERANCE}) and exit")
     args = parser.parse_args(argv)
     if args.table:
