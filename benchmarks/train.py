@@ -102,6 +102,7 @@ __all__ = [
     "HYPERPARAMETERS",
     "TRAINING_SEED_LIMIT",
     "build_model",
+    "learning_rate_schedule",
     "env_config_for",
     "evaluate",
     "main",
@@ -196,6 +197,29 @@ def make_training_env(env_id: str, env_config: dict, seed: int, n_envs: int, mon
     )
 
 
+def learning_rate_schedule(value: float | str) -> float | Any:
+    """A learning rate as SB3 takes it: a number as is, or ``"lin_<start>"`` (the RL Baselines3 Zoo
+    spelling, so the hyperparameters stay JSON) as SB3's ``LinearSchedule`` from ``start`` at the
+    first step to 0 at the last."""
+    from stable_baselines3.common.utils import LinearSchedule
+
+    if isinstance(value, bool):
+        raise TypeError(f"learning_rate must be a number or 'lin_<start>', got {value!r}")
+    if isinstance(value, (int, float)):
+        if not value > 0:
+            raise ValueError(f"learning_rate must be > 0, got {value!r}")
+        return float(value)
+    if isinstance(value, str) and value.startswith("lin_"):
+        try:
+            start = float(value[len("lin_"):])
+        except ValueError:
+            start = float("nan")
+        if not start > 0:
+            raise ValueError(f"learning_rate {value!r}: expected 'lin_<start>' with a start > 0, e.g. 'lin_1e-4'")
+        return LinearSchedule(start, 0.0, 1.0)
+    raise TypeError(f"learning_rate must be a number or 'lin_<start>', got {value!r}")
+
+
 def build_model(algo: str, env: Any, seed: int, hyperparameters: dict | None = None) -> Any:
     """The SB3 model of ``algo`` on ``env`` (MLP policy behind :class:`BoundsScaledExtractor`)."""
     import stable_baselines3
@@ -203,6 +227,8 @@ def build_model(algo: str, env: Any, seed: int, hyperparameters: dict | None = N
     if algo not in RL_ALGORITHMS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
     kwargs = json.loads(json.dumps(hyperparameters if hyperparameters is not None else HYPERPARAMETERS[algo]))
+    if "learning_rate" in kwargs:
+        kwargs["learning_rate"] = learning_rate_schedule(kwargs["learning_rate"])
     policy_kwargs = kwargs.pop("policy_kwargs", {})
     policy_kwargs["features_extractor_class"] = BoundsScaledExtractor
     cls = getattr(stable_baselines3, RL_ALGORITHMS[algo][0])

@@ -90,6 +90,55 @@ def test_train_command_matches_train_cli_and_shipped_budgets():
         train_command("ppo", "overtake-v0", -1)
 
 
+@pytest.mark.skipif(not CHECKPOINTS, reason=NO_CHECKPOINT_REASON)
+def test_shipped_checkpoints_were_trained_with_the_current_hyperparameters():
+    """train_command reproduces a checkpoint only if train.HYPERPARAMETERS still holds its recipe."""
+    for path in CHECKPOINTS:
+        algo = CHECKPOINT_RE.fullmatch(path.name)["algo"]
+        meta = json.loads(path.with_suffix(".json").read_text())
+        assert meta["hyperparameters"] == json.loads(json.dumps(train.HYPERPARAMETERS[algo])), path.name
+
+
+def test_learning_rate_schedule_numbers_and_linear_decay():
+    assert train.learning_rate_schedule(3e-4) == 3e-4
+    schedule = train.learning_rate_schedule("lin_2e-4")  # SB3 passes progress_remaining: 1 -> 0
+    assert [schedule(p) for p in (1.0, 0.75, 0.5, 0.0)] == pytest.approx([2e-4, 1.5e-4, 1e-4, 0.0])
+    for bad in ("lin_", "lin_abc", "lin_-1e-4", 0.0, -1e-3):
+        with pytest.raises(ValueError, match="learning_rate"):
+            train.learning_rate_schedule(bad)
+    for bad in ("2e-4", None, True):
+        with pytest.raises(TypeError, match="learning_rate"):
+            train.learning_rate_schedule(bad)
+
+
+def test_linear_learning_rate_reaches_the_optimizer():
+    env = gym.make("overtake-v0", config=train.env_config_for("dqn"))
+    hp = {**train.HYPERPARAMETERS["dqn"], "learning_rate": "lin_1e-3", "learning_starts": 10, "batch_size": 8,
+          "train_freq": 1}
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RecordLearningRate(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.lrs: list[float] = []
+
+        def _on_step(self) -> bool:
+            self.lrs.append(self.model.policy.optimizer.param_groups[0]["lr"])
+            return True
+
+    model = train.build_model("dqn", env, seed=0, hyperparameters=hp)
+    recorder = RecordLearningRate()
+    model.learn(100, callback=recorder)
+    lrs = np.array(recorder.lrs)
+    trained = lrs[lrs != 1e-3]  # the optimizer keeps its initial lr until the first gradient step
+    assert len(trained) > 50 and np.all(np.diff(trained) < 0), "the lr must fall at every gradient step"
+    # The callback at env step n (1-based) sees the lr of the gradient step after env step n - 1,
+    # set at progress_remaining 1 - (n - 1)/100.
+    steps = np.arange(1, 101)[lrs != 1e-3]
+    np.testing.assert_allclose(trained, 1e-3 * (1 - (steps - 1) / 100), rtol=1e-9, atol=1e-12)
+    env.close()
+
+
 def test_env_config_matches_the_harness_registry():
     for algo, (_, action) in RL_ALGORITHMS.items():
         assert train.env_config_for(algo) == action
