@@ -94,26 +94,17 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     },
 }
 """Per-algorithm SB3 keyword arguments (``features_extractor_class`` is added at build time)."""
-VARIANT_KEYS: dict[str, tuple[str, ...]] = {"dqn": ("double_q",)}
-"""Keys that pick a variant of the SB3 class rather than an argument of it: ``double_q: True``
-trains DQN with the Double DQN target (:class:`benchmarks.double_dqn.DoubleDQN`)."""
-HYPERPARAMETERS_PER_ENV: dict[tuple[str, str], dict[str, Any]] = {}
-"""(algo, env id) -> entries that replace or add to :data:`HYPERPARAMETERS` of ``algo`` on that
-env (the RL Zoo keeps one entry per env the same way); :func:`hyperparameters_for` merges them."""
 
 __all__ = [
     "BoundsScaledExtractor",
     "DEFAULT_OUT",
     "EVAL_SEED_BASE",
     "HYPERPARAMETERS",
-    "HYPERPARAMETERS_PER_ENV",
     "TRAINING_SEED_LIMIT",
-    "VARIANT_KEYS",
     "build_model",
     "learning_rate_schedule",
     "env_config_for",
     "evaluate",
-    "hyperparameters_for",
     "main",
     "make_training_env",
     "package_versions",
@@ -206,14 +197,6 @@ def make_training_env(env_id: str, env_config: dict, seed: int, n_envs: int, mon
     )
 
 
-def hyperparameters_for(algo: str, env_id: str) -> dict[str, Any]:
-    """The SB3 keyword arguments ``algo`` trains with on ``env_id``: :data:`HYPERPARAMETERS` with
-    the env's :data:`HYPERPARAMETERS_PER_ENV` entries."""
-    if algo not in HYPERPARAMETERS:
-        raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(HYPERPARAMETERS)}")
-    return {**HYPERPARAMETERS[algo], **HYPERPARAMETERS_PER_ENV.get((algo, env_id), {})}
-
-
 def learning_rate_schedule(value: float | str) -> float | Any:
     """A learning rate as SB3 takes it: a number as is, or ``"lin_<start>"`` (the RL Baselines3 Zoo
     spelling, so the hyperparameters stay JSON) as SB3's ``LinearSchedule`` from ``start`` at the
@@ -249,12 +232,6 @@ def build_model(algo: str, env: Any, seed: int, hyperparameters: dict | None = N
     policy_kwargs = kwargs.pop("policy_kwargs", {})
     policy_kwargs["features_extractor_class"] = BoundsScaledExtractor
     cls = getattr(stable_baselines3, RL_ALGORITHMS[algo][0])
-    if kwargs.pop("double_q", False):
-        if algo != "dqn":
-            raise ValueError(f"double_q is a DQN variant, not one of {algo}")
-        from benchmarks.double_dqn import DoubleDQN
-
-        cls = DoubleDQN
     return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs, **kwargs)
 
 
@@ -359,11 +336,11 @@ def train(algo: str, env_id: str, steps: int, seed: int = 0, n_envs: int | None 
           overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train, save ``<out>/<run>.zip``, evaluate on the fixed evaluation seeds and write ``<out>/<run>.json``.
 
-    ``overrides`` replace entries of :func:`hyperparameters_for` for this run (recorded in the metadata).
+    ``overrides`` replace entries of :data:`HYPERPARAMETERS` for this run (recorded in the metadata).
     """
     if algo not in RL_ALGORITHMS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
-    hyperparameters = {**hyperparameters_for(algo, env_id), **(overrides or {})}
+    hyperparameters = {**HYPERPARAMETERS[algo], **(overrides or {})}
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
     n_envs = DEFAULT_N_ENVS[algo] if n_envs is None else n_envs
@@ -422,9 +399,8 @@ def parse_overrides(algo: str, items: Sequence[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
-        known = sorted({*HYPERPARAMETERS[algo], *VARIANT_KEYS.get(algo, ())})
-        if not sep or key not in known:
-            raise ValueError(f"--hp {item!r}: expected KEY=VALUE with KEY one of {known}")
+        if not sep or key not in HYPERPARAMETERS[algo]:
+            raise ValueError(f"--hp {item!r}: expected KEY=VALUE with KEY one of {sorted(HYPERPARAMETERS[algo])}")
         try:
             out[key] = ast.literal_eval(text)
         except (ValueError, SyntaxError) as exc:

@@ -94,17 +94,9 @@ def test_train_command_matches_train_cli_and_shipped_budgets():
 def test_shipped_checkpoints_were_trained_with_the_current_hyperparameters():
     """train_command reproduces a checkpoint only if train.HYPERPARAMETERS still holds its recipe."""
     for path in CHECKPOINTS:
-        m = CHECKPOINT_RE.fullmatch(path.name)
+        algo = CHECKPOINT_RE.fullmatch(path.name)["algo"]
         meta = json.loads(path.with_suffix(".json").read_text())
-        expected = json.loads(json.dumps(train.hyperparameters_for(m["algo"], m["env_id"])))
-        assert meta["hyperparameters"] == expected, path.name
-    assert train.hyperparameters_for("ppo", "overtake-v0") == train.HYPERPARAMETERS["ppo"]
-    for (algo, env_id), entries in train.HYPERPARAMETERS_PER_ENV.items():
-        known = {*train.HYPERPARAMETERS[algo], *train.VARIANT_KEYS.get(algo, ())}
-        assert set(entries) <= known, f"{algo} on {env_id}: unknown keys"
-        assert train.hyperparameters_for(algo, env_id) == {**train.HYPERPARAMETERS[algo], **entries}
-    with pytest.raises(ValueError, match="unknown algo"):
-        train.hyperparameters_for("a2c", "overtake-v0")
+        assert meta["hyperparameters"] == json.loads(json.dumps(train.HYPERPARAMETERS[algo])), path.name
 
 
 def test_learning_rate_schedule_numbers_and_linear_decay():
@@ -144,42 +136,6 @@ def test_linear_learning_rate_reaches_the_optimizer():
     # set at progress_remaining 1 - (n - 1)/100.
     steps = np.arange(1, 101)[lrs != 1e-3]
     np.testing.assert_allclose(trained, 1e-3 * (1 - (steps - 1) / 100), rtol=1e-9, atol=1e-12)
-    env.close()
-
-
-def test_double_dqn_target_against_brute_force():
-    """y_j = r_j + (1 - d_j) * gamma * Q_target(s'_j, argmax_a Q_online(s'_j, a)), one sample at a time."""
-    from benchmarks.double_dqn import DoubleDQN
-
-    env = gym.make("overtake-v0", config=train.env_config_for("dqn"))
-    hp = {**train.HYPERPARAMETERS["dqn"], "double_q": True}
-    model = train.build_model("dqn", env, seed=0, hyperparameters=hp)
-    assert isinstance(model, DoubleDQN)
-    with torch.no_grad():  # make the target network differ from the online one
-        for p in model.q_net_target.parameters():
-            p.add_(0.1 * torch.randn_like(p))
-    rng = np.random.default_rng(0)
-    low, high = env.observation_space.low, env.observation_space.high
-    next_obs = torch.as_tensor(rng.uniform(low, high, size=(16, len(low))), dtype=torch.float32)
-    rewards = torch.as_tensor(rng.normal(size=(16, 1)), dtype=torch.float32)
-    dones = torch.as_tensor(rng.integers(0, 2, size=(16, 1)), dtype=torch.float32)
-    got = model.td_target(rewards, dones, 0.9, next_obs).numpy()
-    online = model.q_net(next_obs).detach().numpy()
-    target = model.q_net_target(next_obs).detach().numpy()
-    for j in range(16):
-        a = int(np.argmax(online[j]))
-        want = rewards[j, 0].item() + (1 - dones[j, 0].item()) * 0.9 * target[j, a]
-        assert got[j, 0] == pytest.approx(want, rel=1e-5, abs=1e-6)
-    plain_max = rewards.numpy() + (1 - dones.numpy()) * 0.9 * target.max(axis=1, keepdims=True)
-    assert np.all(got <= plain_max + 1e-6) and not np.allclose(got, plain_max), "DQN's max target differs"
-    model.learn(300)  # the overridden train() runs (learning_starts is 5000: force a few updates)
-    model.learning_starts = 0
-    model.train(gradient_steps=2, batch_size=8)
-    assert model._n_updates == 2
-    with pytest.raises(ValueError, match="double_q"):
-        train.build_model("ppo", gym.make("overtake-v0", config=train.env_config_for("ppo")), 0,
-                          {**train.HYPERPARAMETERS["ppo"], "double_q": True})
-    assert train.parse_overrides("dqn", ["double_q=True"]) == {"double_q": True}
     env.close()
 
 
