@@ -47,11 +47,12 @@ ACTION_DISCRETE_META = {"action": {"type": "discrete_meta"}}
 """highway-env's DiscreteMetaAction (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER)."""
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-TRAIN_STEPS = {"ppo": 300_000, "sac": 100_000, "dqn": 200_000}
+TRAIN_STEPS = {"ppo": 300_000, "sac": 100_000, "dqn": 400_000}
 """Training budget per algorithm that the shipped checkpoints used (``steps`` in their metadata),
 except where :data:`TRAIN_STEPS_PER_ENV` says otherwise."""
-TRAIN_STEPS_PER_ENV = {("dqn", "overtake-dense-v0"): 400_000, ("dqn", "overtake-twoway-v0"): 400_000}
-"""(algo, env id) pairs whose shipped checkpoints trained longer (the DQN curves still rose at 200k)."""
+TRAIN_STEPS_PER_ENV = {("dqn", "overtake-dense-v0"): 600_000}
+"""(algo, env id) pairs whose shipped checkpoints trained longer (their curves still rose at the
+algorithm's budget: DQN on dense at 400k, SAC's reward on dense at 100k)."""
 TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --steps {steps} --seed {seed}"
 """How to produce a missing RL checkpoint (quoted in error messages; see :func:`train_command`)."""
 MIN_TRAIN_SEEDS = 3
