@@ -91,9 +91,10 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # 0.25 / 0.23 at 200k with 1e-4). On overtake-v0 the exploring (eps 0.02) training policy still
     # falls from 0.8-0.96 to 0.34-0.41 training success after ~120k steps in every seed (time-outs:
     # stuck in the passing lane behind slower traffic, past the front vehicle; the 200k lr-1e-4
-    # checkpoint there rates every action 2.3-2.6, above any return the env pays) and climbs back
-    # to 0.68-0.99 in the last 40k steps; Double DQN targets (tried 2026-12-15, stopped at 200-220k
-    # steps) fell the same way in seeds 0 and 2 (0.94 -> 0.22-0.46).
+    # checkpoint there rates every action 2.3-2.6, more than the <= ~2 a success from there pays:
+    # bonus 1 + (H - t)/H plus progress) and climbs back to 0.68-0.99 in the last 40k steps; Double
+    # DQN targets (an ad-hoc SB3 DQN subclass, tried 2026-12-15, stopped at 200-220k steps) fell the
+    # same way in seeds 0 and 2 (0.94 -> 0.22-0.46), so they are not used.
     "dqn": {
         "learning_rate": "lin_2e-4", "buffer_size": 100_000, "learning_starts": 5_000, "batch_size": 64,
         "gamma": 0.99, "train_freq": 4, "gradient_steps": 1, "target_update_interval": 2_000,
