@@ -111,9 +111,9 @@ __all__ = [
     "HYPERPARAMETERS",
     "TRAINING_SEED_LIMIT",
     "build_model",
-    "learning_rate_schedule",
     "env_config_for",
     "evaluate",
+    "learning_rate_schedule",
     "main",
     "make_training_env",
     "package_versions",
@@ -212,9 +212,7 @@ def learning_rate_schedule(value: float | str) -> float | Any:
     first step to 0 at the last."""
     from stable_baselines3.common.utils import LinearSchedule
 
-    if isinstance(value, bool):
-        raise TypeError(f"learning_rate must be a number or 'lin_<start>', got {value!r}")
-    if isinstance(value, (int, float)):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
         if not value > 0:
             raise ValueError(f"learning_rate must be > 0, got {value!r}")
         return float(value)
