@@ -79,6 +79,7 @@ __all__ = [
     "find_checkpoints",
     "get_policy_spec",
     "list_policies",
+    "load_sb3_model",
     "make_policy",
     "models_dir",
     "policy_availability",
@@ -466,19 +467,7 @@ def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | N
         want = RL_ALGORITHMS[algo][1]["action"]
         if "action" in metadata and {"normalized": False, **metadata["action"]}.get("type") != want["type"]:
             raise ValueError(f"{meta_path} says action {metadata['action']}, but {algo} runs with {want}")
-    try:
-        import stable_baselines3
-    except ImportError as exc:
-        raise PolicyUnavailable(f"{algo} needs stable-baselines3 (`pip install stable-baselines3`): {exc}") from exc
-    import torch
-
-    torch.set_num_threads(1)  # one episode per worker process; avoid oversubscribing the cores
-    with warnings.catch_warnings():
-        # A checkpoint trained with n-step returns stores replay_buffer_class=NStepReplayBuffer with
-        # its n_steps/gamma kwargs; SB3 then warns on load that n_steps "is ignored" (the buffer is
-        # already set up right, and predict never uses it).
-        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
-        model = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(path), device="cpu")
+    model = load_sb3_model(algo, path)
     obs_rms, clip_obs, epsilon = None, 10.0, 1e-8
     stats = _vecnormalize_path(path)
     if stats.is_file():
@@ -488,6 +477,26 @@ def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | N
             vecnorm = pickle.load(fh)  # SB3 VecNormalize.save pickles the wrapper without its venv
         obs_rms, clip_obs, epsilon = vecnorm.obs_rms, float(vecnorm.clip_obs), float(vecnorm.epsilon)
     return SB3Policy(model, obs_rms, clip_obs, epsilon, metadata, path)
+
+
+def load_sb3_model(algo: str, path: str | Path) -> Any:
+    """The SB3 model of ``algo`` saved at ``path``, on the CPU with one torch thread (one episode per
+    worker process). Raises :class:`PolicyUnavailable` without stable-baselines3."""
+    if algo not in RL_ALGORITHMS:
+        raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
+    try:
+        import stable_baselines3
+    except ImportError as exc:
+        raise PolicyUnavailable(f"{algo} needs stable-baselines3 (`pip install stable-baselines3`): {exc}") from exc
+    import torch
+
+    torch.set_num_threads(1)  # avoid oversubscribing the cores
+    with warnings.catch_warnings():
+        # A checkpoint trained with n-step returns stores replay_buffer_class=NStepReplayBuffer with
+        # its n_steps/gamma kwargs; SB3 then warns on load that n_steps "is ignored" (the buffer is
+        # already set up right, and predict never uses it).
+        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
+        return getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(path), device="cpu")
 
 
 def _rl_factory(algo: str) -> Callable[..., Any]:

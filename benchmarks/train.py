@@ -207,9 +207,13 @@ def make_training_env(env_id: str, env_config: dict, seed: int, n_envs: int, mon
 
 
 def learning_rate_schedule(value: float | str) -> float | Any:
-    """A learning rate as SB3 takes it: a number as is, or ``"lin_<start>"`` (the RL Baselines3 Zoo
-    spelling, so the hyperparameters stay JSON) as SB3's ``LinearSchedule`` from ``start`` at the
-    first step to 0 at the last."""
+    """A learning rate as SB3 takes it: a number as is, or a linear schedule spelled as a string
+    (so the hyperparameters stay JSON) and returned as SB3's ``LinearSchedule``:
+
+    - ``"lin_<start>"`` (the RL Baselines3 Zoo spelling): ``start`` at the first step to 0 at the last;
+    - ``"lin_<start>_<end>_<end_fraction>"``: ``start`` to ``end`` over the first ``end_fraction``
+      of the budget, then ``end`` (a floor) to the last step.
+    """
     from stable_baselines3.common.utils import LinearSchedule
 
     if isinstance(value, (int, float)) and not isinstance(value, bool):
@@ -218,13 +222,16 @@ def learning_rate_schedule(value: float | str) -> float | Any:
         return float(value)
     if isinstance(value, str) and value.startswith("lin_"):
         try:
-            start = float(value[len("lin_"):])
+            parts = [float(part) for part in value[len("lin_"):].split("_")]
         except ValueError:
-            start = float("nan")
-        if not start > 0:
-            raise ValueError(f"learning_rate {value!r}: expected 'lin_<start>' with a start > 0, e.g. 'lin_1e-4'")
-        return LinearSchedule(start, 0.0, 1.0)
-    raise TypeError(f"learning_rate must be a number or 'lin_<start>', got {value!r}")
+            parts = []
+        if len(parts) == 1:
+            parts += [0.0, 1.0]
+        if len(parts) != 3 or not (parts[0] > 0 and 0 <= parts[1] <= parts[0] and 0 < parts[2] <= 1):
+            raise ValueError(f"learning_rate {value!r}: expected 'lin_<start>' or 'lin_<start>_<end>_<end_fraction>' "
+                             "with start > 0, 0 <= end <= start and 0 < end_fraction <= 1, e.g. 'lin_2e-4_2e-5_0.5'")
+        return LinearSchedule(*parts)
+    raise TypeError(f"learning_rate must be a number or 'lin_<start>[_<end>_<end_fraction>]', got {value!r}")
 
 
 def build_model(algo: str, env: Any, seed: int, hyperparameters: dict | None = None) -> Any:

@@ -16,7 +16,7 @@ from gymnasium import spaces
 
 import overtake_env  # noqa: F401  (registers the ids)
 from benchmarks import learning_curves, train
-from benchmarks.policies import RL_ALGORITHMS, find_checkpoints, load_rl_policy, train_command
+from benchmarks.policies import RL_ALGORITHMS, find_checkpoints, load_rl_policy, load_sb3_model, train_command
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "results" / "models"
 CHECKPOINT_RE = re.compile(r"(?P<algo>ppo|sac|dqn)-(?P<env_id>.+)-seed(?P<seed>\d+)\.zip")
@@ -99,11 +99,14 @@ def test_shipped_checkpoints_were_trained_with_the_current_hyperparameters():
         assert meta["hyperparameters"] == json.loads(json.dumps(train.HYPERPARAMETERS[algo])), path.name
 
 
-def test_learning_rate_schedule_numbers_and_linear_decay():
+def test_learning_rate_schedule_numbers_linear_decay_and_floor():
     assert train.learning_rate_schedule(3e-4) == 3e-4
     schedule = train.learning_rate_schedule("lin_2e-4")  # SB3 passes progress_remaining: 1 -> 0
     assert [schedule(p) for p in (1.0, 0.75, 0.5, 0.0)] == pytest.approx([2e-4, 1.5e-4, 1e-4, 0.0])
-    for bad in ("lin_", "lin_abc", "lin_-1e-4", 0.0, -1e-3):
+    floor = train.learning_rate_schedule("lin_2e-4_2e-5_0.5")  # 2e-4 -> 2e-5 over the first half, then 2e-5
+    assert [floor(p) for p in (1.0, 0.75, 0.5, 0.25, 0.0)] == pytest.approx([2e-4, 1.1e-4, 2e-5, 2e-5, 2e-5])
+    for bad in ("lin_", "lin_abc", "lin_-1e-4", "lin_2e-4_2e-5", "lin_2e-4_3e-4_0.5", "lin_2e-4_2e-5_0",
+                "lin_2e-4_2e-5_1.5", "lin_2e-4_-1e-5_0.5", 0.0, -1e-3):
         with pytest.raises(ValueError, match="learning_rate"):
             train.learning_rate_schedule(bad)
     for bad in ("2e-4", None, True):
@@ -186,8 +189,6 @@ def test_ppo_smoke_train_save_reload_predict(tmp_path):
 @pytest.mark.parametrize("algo", ["sac", "dqn"])
 def test_off_policy_smoke_train_save_reload_predict(algo, tmp_path):
     """A few hundred steps with a tiny warm-up: learn, save, reload, same deterministic action."""
-    import stable_baselines3
-
     cfg = train.env_config_for(algo)
     env = gym.make("overtake-v0", config=cfg)
     hp = {**train.HYPERPARAMETERS[algo], "learning_starts": 100, "batch_size": 32}
@@ -196,7 +197,7 @@ def test_off_policy_smoke_train_save_reload_predict(algo, tmp_path):
     model = train.build_model(algo, env, seed=0, hyperparameters=hp)
     model.learn(200)
     model.save(str(tmp_path / "m.zip"))
-    loaded = getattr(stable_baselines3, RL_ALGORITHMS[algo][0]).load(str(tmp_path / "m.zip"), device="cpu")
+    loaded = load_sb3_model(algo, tmp_path / "m.zip")
     for i in range(3):
         obs, _ = env.reset(seed=10_000 + i)
         a, _ = loaded.predict(obs, deterministic=True)
