@@ -85,18 +85,20 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # Discrete meta-actions at 10 Hz: a lane change spans ~10-20 decisions, hence gamma 0.99.
     # Measured on overtake-v0, seed 0: lr 5e-4 / buffer 50k / target update 1000 / eps 0.3 -> 0.05
     # peaked at 0.63 training success near 50k steps and collapsed to 0.33 deterministic success
-    # (150k steps); lr 1e-4 reached 0.73 (200k steps; seeds 1, 2: 0.42, 0.21). The lr now falls
-    # linearly from 2e-4 to 0 (same mean lr as 1e-4 over the run): overtake-v0 at 400k steps ->
-    # 1.00 / 0.88 / 1.00 deterministic success (seeds 0-2), slowdown 0.98 / 1.00 / 0.93 (was 0.92 /
-    # 0.25 / 0.23 at 200k with 1e-4). On overtake-v0 the exploring (eps 0.02) training policy still
-    # falls from 0.8-0.96 to 0.34-0.41 training success after ~120k steps in every seed (time-outs:
-    # stuck in the passing lane behind slower traffic, past the front vehicle; the 200k lr-1e-4
-    # checkpoint there rates every action 2.3-2.6, more than the <= ~2 a success from there pays:
-    # bonus 1 + (H - t)/H plus progress) and climbs back to 0.68-0.99 in the last 40k steps; Double
-    # DQN targets (an ad-hoc SB3 DQN subclass, tried 2026-12-15, stopped at 200-220k steps) fell the
-    # same way in seeds 0 and 2 (0.94 -> 0.22-0.46), so they are not used.
+    # (150k steps); lr 1e-4 reached 0.73 (200k steps; seeds 1, 2: 0.42, 0.21). An lr falling
+    # linearly from 2e-4 to 0 ("lin_2e-4", 400k steps, 600k on dense) reached 1.00 / 0.88 / 1.00
+    # deterministic success on overtake-v0, 0.98 / 1.00 / 0.93 on slowdown, 0.83 / 0.89 / 0.94 on
+    # dense, 0.98 / 0.96 / 0.96 on twoway, but no training curve had flattened (the exploring policy
+    # settled only as the lr reached 0). The lr now falls from 2e-4 to a floor of 2e-5 over the
+    # first half of the budget and stays there (retrained 2026-12-15; README, RL section, has the
+    # results and the plateau check). On overtake-v0 the exploring (eps 0.02) training policy of
+    # every seed falls from 0.8-0.96 to ~0.4 training success after ~150k steps (time-outs: stuck in
+    # the passing lane behind slower traffic, past the front vehicle; a 200k lr-1e-4 checkpoint
+    # there rates every action 2.3-2.6, more than the <= ~2 a success from there pays) and climbs
+    # back to 1.00 later; Double DQN targets (an ad-hoc SB3 DQN subclass, tried 2026-12-15, stopped
+    # at 200-220k steps) fell the same way in seeds 0 and 2 (0.94 -> 0.22-0.46), so they are not used.
     "dqn": {
-        "learning_rate": "lin_2e-4", "buffer_size": 100_000, "learning_starts": 5_000, "batch_size": 64,
+        "learning_rate": "lin_2e-4_2e-5_0.5", "buffer_size": 100_000, "learning_starts": 5_000, "batch_size": 64,
         "gamma": 0.99, "train_freq": 4, "gradient_steps": 1, "target_update_interval": 2_000,
         "exploration_fraction": 0.2, "exploration_initial_eps": 1.0, "exploration_final_eps": 0.02,
         "policy_kwargs": {"net_arch": [256, 256]},
