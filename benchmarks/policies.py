@@ -51,10 +51,11 @@ TRAIN_STEPS = {"ppo": 300_000, "sac": 100_000, "dqn": 500_000}
 """Training budget per algorithm that the shipped checkpoints used (``steps`` in their metadata),
 except where :data:`TRAIN_STEPS_PER_ENV` says otherwise."""
 TRAIN_STEPS_PER_ENV = {("dqn", "overtake-v0"): 800_000, ("dqn", "overtake-dense-v0"): 800_000,
-                       ("sac", "overtake-dense-v0"): 200_000}
+                       ("dqn", "overtake-slowdown-v0"): 800_000, ("sac", "overtake-dense-v0"): 200_000}
 """(algo, env id) pairs whose shipped checkpoints trained longer (their training curves had not
 flattened at the algorithm's budget: DQN on overtake-v0 at 500k, still climbing out of its dip;
-DQN on dense at 400k and 600k with the earlier learning rates; SAC's reward on dense at 100k)."""
+DQN on dense at 400k and 600k with the earlier learning rates; DQN's reward on slowdown at 500k,
+still falling; SAC's reward on dense at 100k)."""
 TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --steps {steps} --seed {seed}"
 """How to produce a missing RL checkpoint (quoted in error messages; see :func:`train_command`)."""
 MIN_TRAIN_SEEDS = 3
@@ -365,10 +366,16 @@ def models_dir() -> Path:
     return Path(os.environ.get("OVERTAKE_MODELS_DIR", REPO_ROOT / "results" / "models"))
 
 
+def check_rl_algo(algo: Any) -> str:
+    """``algo`` if it names an SB3 agent of :data:`RL_ALGORITHMS`, else a ValueError naming it."""
+    if algo not in RL_ALGORITHMS:
+        raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
+    return algo
+
+
 def train_steps(algo: str, env_id: str) -> int:
     """The training budget of the shipped ``algo`` checkpoints on ``env_id``."""
-    if algo not in TRAIN_STEPS:
-        raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(TRAIN_STEPS)}")
+    check_rl_algo(algo)
     return TRAIN_STEPS_PER_ENV.get((algo, env_id), TRAIN_STEPS[algo])
 
 
@@ -457,8 +464,7 @@ def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | N
                    train_seed: int | None = None) -> SB3Policy:
     """Load the SB3 checkpoint of ``algo`` for ``env_id`` and training seed ``train_seed`` (None:
     the lowest present; see the module docstring for the files)."""
-    if algo not in RL_ALGORITHMS:
-        raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
+    check_rl_algo(algo)
     path = find_checkpoint(algo, env_id, directory, train_seed)
     meta_path = path.with_suffix(".json")
     metadata: dict = {}
@@ -484,8 +490,7 @@ def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | N
 def load_sb3_model(algo: str, path: str | Path) -> Any:
     """The SB3 model of ``algo`` saved at ``path``, on the CPU with one torch thread (one episode per
     worker process). Raises :class:`PolicyUnavailable` without stable-baselines3."""
-    if algo not in RL_ALGORITHMS:
-        raise ValueError(f"unknown RL algorithm {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
+    check_rl_algo(algo)
     try:
         import stable_baselines3
     except ImportError as exc:

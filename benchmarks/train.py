@@ -45,7 +45,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from benchmarks.policies import RL_ALGORITHMS, distribution_versions
+from benchmarks.policies import RL_ALGORITHMS, check_rl_algo, distribution_versions
 
 EVAL_SEED_BASE = 10_000
 """First evaluation seed (``benchmarks.runner.EVAL_SEED_BASE``); evaluation uses 10_000 + i."""
@@ -148,8 +148,7 @@ class BoundsScaledExtractor(BaseFeaturesExtractor):
 
 def env_config_for(algo: str) -> dict:
     """The env config a checkpoint of ``algo`` is trained and must be run with (its action config)."""
-    if algo not in RL_ALGORITHMS:
-        raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
+    check_rl_algo(algo)
     return json.loads(json.dumps(RL_ALGORITHMS[algo][1]))  # a deep copy
 
 
@@ -240,8 +239,7 @@ def build_model(algo: str, env: Any, seed: int, hyperparameters: dict | None = N
     """The SB3 model of ``algo`` on ``env`` (MLP policy behind :class:`BoundsScaledExtractor`)."""
     import stable_baselines3
 
-    if algo not in RL_ALGORITHMS:
-        raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
+    check_rl_algo(algo)
     kwargs = json.loads(json.dumps(hyperparameters if hyperparameters is not None else HYPERPARAMETERS[algo]))
     if "learning_rate" in kwargs:
         kwargs["learning_rate"] = learning_rate_schedule(kwargs["learning_rate"])
@@ -354,8 +352,7 @@ def train(algo: str, env_id: str, steps: int, seed: int = 0, n_envs: int | None 
 
     ``overrides`` replace entries of :data:`HYPERPARAMETERS` for this run (recorded in the metadata).
     """
-    if algo not in RL_ALGORITHMS:
-        raise ValueError(f"unknown algo {algo!r}; expected one of {sorted(RL_ALGORITHMS)}")
+    check_rl_algo(algo)
     hyperparameters = {**HYPERPARAMETERS[algo], **(overrides or {})}
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"steps must be an integer >= 1, got {steps!r}")

@@ -145,7 +145,7 @@ def test_linear_learning_rate_reaches_the_optimizer():
 def test_env_config_matches_the_harness_registry():
     for algo, (_, action) in RL_ALGORITHMS.items():
         assert train.env_config_for(algo) == action
-    with pytest.raises(ValueError, match="unknown algo"):
+    with pytest.raises(ValueError, match="unknown RL algorithm 'a2c'"):
         train.env_config_for("a2c")
     assert train.run_name("ppo", "overtake-v0", 3) == "ppo-overtake-v0-seed3"
 
