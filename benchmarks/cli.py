@@ -110,7 +110,8 @@ def _add_suite_arguments(p: argparse.ArgumentParser, episodes: int | None, seed:
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
                    help="parallel worker processes (default: all cores)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local multiprocessing pool or Ray core tasks (default: local)")
+                   help="local multiprocessing pool or Ray core tasks (default: local); ray joins the "
+                        "cluster named by $RAY_ADDRESS, else starts a local Ray with --workers CPUs")
     p.add_argument("--env-config", type=_env_config, default=None, help="JSON env config applied to every env")
     p.add_argument("--fresh", action="store_true",
                    help="recompute episodes even if the CSV has them (cached rows of changed code, model files "

@@ -54,7 +54,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -330,13 +330,24 @@ def _chunks(tasks: Sequence[EpisodeTask], workers: int, chunk_size: int | None) 
     return out
 
 
+def ray_init_kwargs(workers: int, environ: Mapping[str, str] = os.environ) -> dict[str, Any]:
+    """Arguments of ``ray.init`` for the ``ray`` backend: join the running cluster that
+    ``RAY_ADDRESS`` names (``auto``, ``ray://host:10001``, ``host:6379``; its own CPUs set the
+    parallelism, and Ray refuses ``num_cpus`` there), else start a local Ray with ``workers`` CPUs
+    (also for ``RAY_ADDRESS=local``)."""
+    address = environ.get("RAY_ADDRESS", "").strip()
+    if address and address != "local":
+        return {"address": address, "log_to_driver": False}
+    return {"num_cpus": workers, "include_dashboard": False, "log_to_driver": False}
+
+
 def _ray_backend(chunks: list[list[EpisodeTask]], workers: int) -> Iterable[list[dict[str, Any]]]:
     try:
         import ray
     except ImportError as exc:
-        raise RuntimeError("the 'ray' backend needs Ray: `pip install ray` (or use --backend local)") from exc
+        raise RuntimeError("the 'ray' backend needs Ray: `pip install -e '.[ray]'` (or use --backend local)") from exc
     if not ray.is_initialized():
-        ray.init(num_cpus=workers, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
+        ray.init(**ray_init_kwargs(workers))
     remote_chunk = ray.remote(num_cpus=1)(run_chunk)
     pending = [remote_chunk.remote(chunk) for chunk in chunks]
     while pending:

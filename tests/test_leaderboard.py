@@ -210,8 +210,7 @@ def test_local_pool_equals_serial() -> None:
     assert all(_same_row(a, b) for a, b in zip(serial, pooled))
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (`pip install -e '.[ray]'`)")
 def test_ray_backend_equals_local() -> None:
     import ray
 
@@ -225,9 +224,18 @@ def test_ray_backend_equals_local() -> None:
     assert all(_same_row(a, b) for a, b in zip(local, remote))
 
 
+def test_ray_init_joins_the_cluster_of_ray_address_else_starts_a_local_one() -> None:
+    # Ray refuses num_cpus when it joins a running cluster, so the address case must not pass it
+    assert R.ray_init_kwargs(2, {}) == {"num_cpus": 2, "include_dashboard": False, "log_to_driver": False}
+    assert R.ray_init_kwargs(3, {"RAY_ADDRESS": "local"})["num_cpus"] == 3
+    assert R.ray_init_kwargs(3, {"RAY_ADDRESS": " "})["num_cpus"] == 3
+    joined = R.ray_init_kwargs(3, {"RAY_ADDRESS": "ray://head:10001"})
+    assert joined == {"address": "ray://head:10001", "log_to_driver": False}
+
+
 def test_ray_missing_gives_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)
-    with pytest.raises(RuntimeError, match="pip install ray"):
+    with pytest.raises(RuntimeError, match=r"pip install -e '\.\[ray\]'"):
         R.run_episodes([R.EpisodeTask("constant-speed", "overtake-v0", 10_000)], backend="ray", progress=False)
     with pytest.raises(ValueError, match="backend"):
         R.run_episodes([], backend="dask")
