@@ -34,13 +34,13 @@ from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import ControlledVehicle
 
 from overtake_env.features import FeatureLayout
+from planners.policy import ellipse_semi_axes, inside_ellipse
+from planners.velocity_obstacle import VelocityObstacleConfig
 
 LANE_WIDTH = 4.0
 """highway-env ``StraightLane.DEFAULT_WIDTH`` [m]; lane ``i`` is centred at ``y = 4 i``."""
 VEHICLE_LENGTH = 5.0
 """highway-env ``Vehicle.LENGTH`` [m]."""
-VEHICLE_WIDTH = 2.0
-"""highway-env ``Vehicle.WIDTH`` [m]."""
 
 __all__ = [
     "ConstantSpeedPolicy",
@@ -72,7 +72,8 @@ __all__ = [
 @dataclass(frozen=True)
 class DrivingContext:
     """What a baseline may know about the env: observation layout, lane count, control period
-    ``dt`` [s], physical action bounds and whether the action box is normalised to [-1, 1]."""
+    ``dt`` [s], physical action bounds, whether the action box is normalised to [-1, 1] and the
+    perception noise ``position_sigma`` [m] (the env's ``noise_position_std``)."""
 
     layout: FeatureLayout
     lanes_count: int
@@ -80,6 +81,7 @@ class DrivingContext:
     acceleration_range: tuple[float, float] = (-5.0, 5.0)
     steering_range: tuple[float, float] = (-0.5, 0.5)
     normalized: bool = False
+    position_sigma: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.layout, FeatureLayout):
@@ -88,6 +90,8 @@ class DrivingContext:
             raise ValueError(f"lanes_count must be an integer >= 1, got {self.lanes_count!r}")
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt must be finite and > 0, got {self.dt!r}")
+        if not (math.isfinite(self.position_sigma) and self.position_sigma >= 0):
+            raise ValueError(f"position_sigma must be finite and >= 0, got {self.position_sigma!r}")
         for name in ("acceleration_range", "steering_range"):
             low, high = (float(v) for v in getattr(self, name))
             if not (math.isfinite(low) and math.isfinite(high) and low < high):
@@ -116,6 +120,7 @@ class DrivingContext:
             acceleration_range=tuple(config["acceleration_range"]),
             steering_range=tuple(config["steering_range"]),
             normalized=bool(config["action"].get("normalized", False)),
+            position_sigma=float(config["noise_position_std"]),
         )
 
     def lane_centre(self, lane: int | np.ndarray) -> np.ndarray:
@@ -596,12 +601,15 @@ class FrenetConfig:
     |d''| <= max_lateral_acceleration, |curvature| <= max_curvature (where s' > 1 m/s), ego centre
     at least ``road_margin`` inside the road edges. Comfort (preferred, dropped only when no
     comfortable candidate is collision-free): -max_deceleration <= s'' <= max_acceleration and
-    |jerk s'''| <= max_jerk, just inside nuPlan's bounds (-4.05, 2.40 m/s^2, 4.13 m/s^3). Collision (hard): axis-aligned ego and vehicle rectangles (5 x 2 m) inflated by
-    ``margin_lon`` / ``margin_lat`` overlap, against constant-velocity predictions of the
-    observed traffic, sampled every ``sample_dt`` over ``check_horizon`` (candidates continue at
-    their end state after T). Headway (soft, an addition to Werling's velocity-keeping mode so that
-    it follows at a distance): ``k_headway`` x the time integral of the squared shortfall of the
-    gap below ``time_headway`` x (speed of the one behind) + L + margin (see
+    |jerk s'''| <= max_jerk, just inside nuPlan's bounds (-4.05, 2.40 m/s^2, 4.13 m/s^3).
+    Collision (hard): the paper planner's test, the ego centre inside the ellipse enclosing the
+    10 x 4 m Minkowski sum of two vehicles, inflated by ``k_sigma`` perception sigmas
+    (``planners.policy.ellipse_semi_axes``, the ellipse of its velocity obstacle), against
+    constant-velocity predictions of the observed traffic, sampled every ``sample_dt`` over
+    ``check_horizon`` (candidates continue at their end state after T). Headway (soft, an addition
+    to Werling's velocity-keeping mode so that it follows at a distance): ``k_headway`` x the time
+    integral of the squared shortfall of the gap below ``time_headway`` x (speed of the one
+    behind) + the ellipse's longitudinal semi-axis (see
     :func:`check_candidates`). When no candidate is collision-free, the one whose first collision
     is latest is taken (a counted fallback).
 
@@ -631,8 +639,7 @@ class FrenetConfig:
     max_lateral_acceleration: float = 4.0
     max_curvature: float = 0.1
     road_margin: float = 0.5
-    margin_lon: float = 1.5
-    margin_lat: float = 0.6
+    k_sigma: float = VelocityObstacleConfig.k_sigma
     time_headway: float = 1.0
     k_headway: float = 1.0
     tau_lateral: float = 1.0
@@ -689,29 +696,30 @@ def _candidate_sets(lat_targets: np.ndarray, speeds: np.ndarray, config: FrenetC
     }
 
 
-def check_candidates(S: np.ndarray, D: np.ndarray, scene: Scene, t: np.ndarray, cfg: FrenetConfig
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def check_candidates(S: np.ndarray, D: np.ndarray, scene: Scene, t: np.ndarray, cfg: FrenetConfig,
+                     semi_axes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Collision check and headway cost of every (lateral i, longitudinal j) candidate against
     constant-velocity predictions of the observed traffic, vectorised over candidates x
     vehicles x time. ``S`` (ns, 4, k) and ``D`` (nl, 4, k) are :func:`polynomial_states` of the
     longitudinal and lateral sets at times ``t`` (k,), s relative to the ego at planning time.
 
     Returns (first_hit (nl, ns) [s], inf if none; colliding samples (nl, ns); headway cost
-    (nl, ns) [m^2 s]). A collision: the axis-aligned 5 x 2 m rectangles overlap once inflated by
-    ``margin_lon`` / ``margin_lat``. Headway: wherever the two overlap laterally, the squared
-    shortfall of the centre gap below L + margin_lon + ``time_headway`` x (speed of the one
-    behind), integrated over time.
+    (nl, ns) [m^2 s]). A collision: the ego centre inside a vehicle's collision ellipse
+    (``semi_axes`` [m], :func:`planners.policy.inside_ellipse`). Headway: wherever the two
+    overlap laterally (|dy| < the lateral semi-axis), the squared shortfall of the centre gap
+    below the longitudinal semi-axis + ``time_headway`` x (speed of the one behind), integrated
+    over time.
     """
     nl, ns = D.shape[0], S.shape[0]
     if scene.x.size == 0:
         return np.full((nl, ns), np.inf), np.zeros((nl, ns), dtype=np.int64), np.zeros((nl, ns))
     xv = scene.x[:, None] + scene.v[:, None] * t  # (m, k)
     dx = xv[None] - S[:, None, 0]  # (ns, m, k): vehicle - ego
-    lateral = np.abs(scene.y[None, :, None] - D[:, None, 0]) < VEHICLE_WIDTH + cfg.margin_lat  # (nl, m, k)
+    dy = scene.y[None, :, None] - D[:, None, 0]  # (nl, m, k)
+    lateral = np.abs(dy) < semi_axes[1]  # (nl, m, k)
     behind_speed = np.where(dx >= 0, S[:, None, 1], np.maximum(scene.v, 0.0)[None, :, None])  # (ns, m, k)
-    hard = np.abs(dx) < VEHICLE_LENGTH + cfg.margin_lon  # (ns, m, k)
-    shortfall = np.maximum(VEHICLE_LENGTH + cfg.margin_lon + cfg.time_headway * behind_speed - np.abs(dx), 0.0)
-    hit = (lateral[:, None] & hard[None]).any(axis=2)  # (nl, ns, k)
+    shortfall = np.maximum(semi_axes[0] + cfg.time_headway * behind_speed - np.abs(dx), 0.0)
+    hit = inside_ellipse(dx[None], dy[:, None], semi_axes).any(axis=2)  # (nl, ns, k)
     headway = np.einsum("imk,jmk->ij", lateral.astype(float), shortfall**2) * (t[1] - t[0] if t.size > 1 else 1.0)
     any_hit = hit.any(axis=-1)
     first_hit = np.where(any_hit, t[np.argmax(hit, axis=-1)], np.inf)
@@ -727,6 +735,7 @@ class FrenetLatticePolicy:
         self.context = context
         self.config = config or FrenetConfig()
         self.times = np.arange(0.0, self.config.check_horizon + 1e-9, self.config.sample_dt)
+        self.semi_axes = ellipse_semi_axes(context.position_sigma, self.config.k_sigma)
         self.last_info: dict[str, Any] = {}
         self.reset()
 
@@ -792,7 +801,7 @@ class FrenetLatticePolicy:
         curv_ok = np.all((np.abs(curvature) <= cfg.max_curvature) | (speed2 < 1.0), axis=-1)
         feasible = lat_ok[:, None] & lon_ok[None, :] & curv_ok  # (nl, ns)
 
-        first_hit, hits, headway = check_candidates(S, D, scene, t, cfg)
+        first_hit, hits, headway = check_candidates(S, D, scene, t, cfg, self.semi_axes)
         cost_lat = cfg.k_jerk * jerk_cost(lat, lat_T) + cfg.k_time * lat_T + cfg.k_offset * (c["d1"] - home_d) ** 2
         cost_lon = (cfg.k_jerk * jerk_cost(lon, lon_T) + cfg.k_time * lon_T
                     + cfg.k_speed * (c["v1"] - cfg.target_speed) ** 2)

@@ -23,7 +23,9 @@ import argparse
 import json
 import os
 import shlex
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -283,6 +285,16 @@ DELEGATED = {
 """Subcommands that hand their arguments to another module's ``main`` (``overtake-bench NAME --help``)."""
 
 
+def _interrupt_on_sigterm() -> None:
+    """Make SIGTERM (``timeout``, a job scheduler) raise KeyboardInterrupt like Ctrl-C, so an
+    interrupted suite saves its finished episodes (``benchmarks.runner.run_suite``)."""
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, interrupt)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``overtake-bench`` / ``python -m benchmarks.cli``; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -297,12 +309,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     rest = argv[1:]
     if args.command == "list":
         return _cmd_list()
-    if args.command == "leaderboard":
-        import overtake_env
+    _interrupt_on_sigterm()
+    try:
+        if args.command == "leaderboard":
+            import overtake_env
 
-        _check_names(parser, args.policies or [], args.envs or list(overtake_env.ENV_IDS))
-        return _cmd_leaderboard(args, rest)
-    return _cmd_ci(args, rest, parser)
+            _check_names(parser, args.policies or [], args.envs or list(overtake_env.ENV_IDS))
+            return _cmd_leaderboard(args, rest)
+        return _cmd_ci(args, rest, parser)
+    except KeyboardInterrupt:
+        print("[overtake-bench] interrupted; the finished episodes are saved in the CSV, rerun the same "
+              "command to resume", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ import numpy as np
 from scipy import stats
 
 from benchmarks.policies import MIN_TRAIN_SEEDS, TRAIN_STEPS, train_command
-from benchmarks.runner import COMFORT_BOUNDS, EVAL_SEED_BASE, TRAINING_SEED_LIMIT
+from benchmarks.runner import COMFORT_BOUNDS, EVAL_SEED_BASE, TRAINING_SEED_LIMIT, write_atomic
 
 RATE_METRICS = ("success", "collision", "offroad", "comfortable")
 """Boolean per-episode metrics, reported as rates with Wilson intervals."""
@@ -344,29 +344,23 @@ def plot_success_vs_comfort(rows: Sequence[dict[str, Any]], path: str | Path, co
     ax.set_title(f"overtake-env leaderboard: success vs comfort ({round(100 * confidence)} % Wilson CI)")
     ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8, frameon=False)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=PLOT_DPI)
-    plt.close(fig)
-    return path
+    try:
+        return write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=PLOT_DPI), binary=True)
+    finally:
+        plt.close(fig)
 
 
 def write_report(rows: Sequence[dict[str, Any]], out_dir: str | Path, command: str,
                  skipped: dict[tuple[str, str], str] | None = None, confidence: float = 0.95,
                  stem: str = "leaderboard") -> dict[str, Path]:
-    """Write ``<stem>.md`` and ``<stem>.png`` into ``out_dir`` (the CSV is the runner's); atomic md write."""
-    import os
-    import tempfile
-
+    """Write ``<stem>.md`` and ``<stem>.png`` into ``out_dir`` (the CSV is the runner's), each
+    atomically (:func:`benchmarks.runner.write_atomic`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     png = plot_success_vs_comfort(rows, out / f"{stem}.png", confidence) if rows else None
     text = markdown_report(rows, command, skipped, confidence, csv_name=f"{stem}.csv",
                            plot_name=png.name if png else None)
-    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.md.", suffix=".tmp", dir=out)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, out / f"{stem}.md")
+    write_atomic(out / f"{stem}.md", lambda fh: fh.write(text))
     paths = {"md": out / f"{stem}.md"}
     if png:
         paths["png"] = png

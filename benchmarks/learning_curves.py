@@ -176,16 +176,23 @@ def plateau_table(runs: Sequence[RunCurve], fraction: float = PLATEAU_FRACTION,
                   tolerance: float = PLATEAU_TOLERANCE, reward_tolerance: float = PLATEAU_REWARD_TOLERANCE) -> str:
     """Markdown table per algo x env: seeds, budget, training success rate in the last ``fraction``
     of the budget and in the stretch before (seed means), its change, the change of the mean
-    episode reward, and whether both are within ``tolerance`` / ``reward_tolerance`` (flattened)."""
+    episode reward, and whether both are within ``tolerance`` / ``reward_tolerance`` (flattened:
+    the seed-mean curve, the one plotted and pooled in the leaderboard row); then the success
+    change of each seed and how many seeds pass the same test on their own (noisier: a seed's
+    stretch holds tens to thousands of episodes)."""
     groups: dict[tuple[str, str], list[RunCurve]] = {}
     for r in runs:
         groups.setdefault((r.algo, r.env_id), []).append(r)
     pct = round(100 * fraction)
     lines = [f"| algo | env | seeds | steps | success, last {pct} % | success, {pct} % before | change | "
-             "reward change | flattened |", "|---|---|---|---|---|---|---|---|---|"]
+             "reward change | flattened | success change per seed | seeds flat |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for (algo, env_id), group in sorted(groups.items()):
-        last, previous = np.mean([plateau_change(r.steps, r.success, fraction) for r in group], axis=0)
-        reward_last, reward_previous = np.mean([plateau_change(r.steps, r.reward, fraction) for r in group], axis=0)
+        success = np.array([plateau_change(r.steps, r.success, fraction) for r in group])  # (seeds, 2)
+        reward = np.array([plateau_change(r.steps, r.reward, fraction) for r in group])
+        seed_change, seed_reward_change = success[:, 0] - success[:, 1], reward[:, 0] - reward[:, 1]
+        seeds_flat = int(np.sum((np.abs(seed_change) <= tolerance) & (np.abs(seed_reward_change) <= reward_tolerance)))
+        (last, previous), (reward_last, reward_previous) = success.mean(axis=0), reward.mean(axis=0)
         change, reward_change = last - previous, reward_last - reward_previous
         if abs(change) > tolerance:
             flat = "no (success rising)" if change > 0 else "no (success falling)"
@@ -195,7 +202,8 @@ def plateau_table(runs: Sequence[RunCurve], fraction: float = PLATEAU_FRACTION,
             flat = "yes"
         budget = "/".join(sorted({f"{int(r.steps[-1]) // 1000}k" for r in group}))
         lines.append(f"| {algo} | {env_id} | {','.join(str(r.seed) for r in group)} | {budget} | {last:.2f} | "
-                     f"{previous:.2f} | {change:+.2f} | {reward_change:+.2f} | {flat} |")
+                     f"{previous:.2f} | {change:+.2f} | {reward_change:+.2f} | {flat} | "
+                     f"{' '.join(f'{c:+.2f}' for c in seed_change)} | {seeds_flat}/{len(group)} |")
     return "\n".join(lines)
 
 

@@ -38,8 +38,12 @@ Cache. The per-episode CSV is the cache: rows whose (policy, env_id, seed, train
 config_hash) are already there are not recomputed while their ``code_hash`` (the fingerprint of
 the env, runner and policy code, model files and package versions,
 :func:`benchmarks.policies.policy_code_hash`) equals the current one; a row computed by other
-code is recomputed. The file is rewritten through a temp file + ``os.replace`` after every
-finished chunk, so an interrupted run leaves a valid CSV and resumes where it stopped.
+code is recomputed. Episodes run one task each and their rows stream back as they finish; the
+file is rewritten through a temp file + ``os.replace`` at most every
+:data:`CHECKPOINT_INTERVAL_S` seconds and once more when the suite ends, also when it is
+interrupted (Ctrl-C, SIGTERM through the CLI, a failed episode), so the CSV is never half
+written and a resumed run recomputes no finished episode (after a hard kill, at most the last
+interval's).
 """
 
 from __future__ import annotations
@@ -52,15 +56,18 @@ import multiprocessing as mp
 import os
 import tempfile
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import IO, Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from benchmarks.policies import (check_train_seed, get_policy_spec, list_policies, make_policy, policy_availability,
                                  policy_code_hash, policy_env_config, policy_train_seeds)
 
+CHECKPOINT_INTERVAL_S = 5.0
+"""At most this often [s] the suite rewrites the per-episode CSV while episodes finish."""
 EVAL_SEED_BASE = 10_000
 """First evaluation seed; evaluation seeds are EVAL_SEED_BASE + seed + i."""
 TRAINING_SEED_LIMIT = 10_000
@@ -112,6 +119,7 @@ __all__ = [
     "run_episodes",
     "run_suite",
     "suite_train_seeds",
+    "write_atomic",
     "write_rows_atomic",
 ]
 
@@ -287,8 +295,11 @@ def run_episode(policy_name: str, env_id: str, seed: int, env_config: dict | Non
 
 # --------------------------------------------------------------------------- workers
 
-_WORKER_CACHE: dict[tuple[str, str, int | None, str], tuple[Any, Any, str]] = {}
-"""Per-process :meth:`EpisodeTask.group` -> (env, policy, code hash): built once per worker."""
+WORKER_CACHE_SIZE = 4
+"""Groups (:meth:`EpisodeTask.group`) whose env and policy a worker keeps: the tasks arrive
+ordered by group, so a few suffice, and the memory of a long suite stays bounded."""
+_WORKER_CACHE: OrderedDict[tuple[str, str, int | None, str], tuple[Any, Any, str]] = OrderedDict()
+"""Per-process :meth:`EpisodeTask.group` -> (env, policy, code hash), least recently used first."""
 
 
 def _worker_init() -> None:
@@ -297,37 +308,35 @@ def _worker_init() -> None:
         os.environ.setdefault(var, "1")
 
 
-def run_chunk(tasks: Sequence[EpisodeTask], cache: dict | None = None) -> list[dict[str, Any]]:
-    """Run tasks in this process, reusing one env and one policy per (policy, env, training seed,
-    config) from ``cache`` (default: this worker process's cache)."""
+def run_task(task: EpisodeTask, cache: OrderedDict | None = None, cache_size: int = WORKER_CACHE_SIZE) -> dict[str, Any]:
+    """Run one episode in this process and return its row, reusing the env and policy of its
+    (policy, env, training seed, config) group from ``cache`` (default: this worker process's
+    cache; the least recently used group beyond ``cache_size`` is closed and dropped)."""
     cache = _WORKER_CACHE if cache is None else cache
-    rows = []
-    for task in tasks:
-        key = task.group()
-        if key not in cache:
-            cache[key] = (_make_env(task.env_id, task.effective_config()), _make_task_policy(task), task.code_hash())
-        env, policy, code_hash = cache[key]
-        try:
-            metrics = _play(env, policy, task.seed)
-        except Exception as exc:  # name the episode: a worker's traceback alone does not
-            trained = "" if task.train_seed is None else f" (training seed {task.train_seed})"
-            raise RuntimeError(f"episode failed: policy {task.policy!r}{trained} on {task.env_id!r}, seed {task.seed}: "
-                               f"{type(exc).__name__}: {exc}") from exc
-        rows.append(_row(task, metrics, code_hash))
-    return rows
+    key = task.group()
+    if key in cache:
+        cache.move_to_end(key)
+    else:
+        cache[key] = (_make_env(task.env_id, task.effective_config()), _make_task_policy(task), task.code_hash())
+        while len(cache) > cache_size:
+            cache.popitem(last=False)[1][0].close()
+    env, policy, code_hash = cache[key]
+    try:
+        metrics = _play(env, policy, task.seed)
+    except Exception as exc:  # name the episode: a worker's traceback alone does not
+        trained = "" if task.train_seed is None else f" (training seed {task.train_seed})"
+        raise RuntimeError(f"episode failed: policy {task.policy!r}{trained} on {task.env_id!r}, seed {task.seed}: "
+                           f"{type(exc).__name__}: {exc}") from exc
+    return _row(task, metrics, code_hash)
 
 
-def _chunks(tasks: Sequence[EpisodeTask], workers: int, chunk_size: int | None) -> list[list[EpisodeTask]]:
-    """Split tasks into chunks of one (policy, env, training seed, config) each, about 4 chunks per worker."""
+def _ordered_by_group(tasks: Sequence[EpisodeTask]) -> list[EpisodeTask]:
+    """``tasks`` with each group's episodes together (first-appearance order of the groups), so
+    a worker's small env/policy cache hits."""
     groups: dict[tuple, list[EpisodeTask]] = {}
     for task in tasks:
         groups.setdefault(task.group(), []).append(task)
-    if chunk_size is None:
-        chunk_size = max(1, math.ceil(len(tasks) / (4 * max(workers, 1))))
-    out = []
-    for group in groups.values():
-        out.extend(group[i:i + chunk_size] for i in range(0, len(group), chunk_size))
-    return out
+    return [t for group in groups.values() for t in group]
 
 
 def ray_init_kwargs(workers: int, environ: Mapping[str, str] = os.environ) -> dict[str, Any]:
@@ -341,44 +350,48 @@ def ray_init_kwargs(workers: int, environ: Mapping[str, str] = os.environ) -> di
     return {"num_cpus": workers, "include_dashboard": False, "log_to_driver": False}
 
 
-def _ray_backend(chunks: list[list[EpisodeTask]], workers: int) -> Iterable[list[dict[str, Any]]]:
+def _ray_backend(tasks: list[EpisodeTask], workers: int) -> Iterable[dict[str, Any]]:
     try:
         import ray
     except ImportError as exc:
         raise RuntimeError("the 'ray' backend needs Ray: `pip install -e '.[ray]'` (or use --backend local)") from exc
     if not ray.is_initialized():
         ray.init(**ray_init_kwargs(workers))
-    remote_chunk = ray.remote(num_cpus=1)(run_chunk)
-    pending = [remote_chunk.remote(chunk) for chunk in chunks]
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(done[0])
+    remote_task = ray.remote(num_cpus=1)(run_task)
+    pending = [remote_task.remote(task) for task in tasks]
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        for ref in pending:  # interrupted: do not leave the cluster busy with this suite
+            ray.cancel(ref)
 
 
-def _local_backend(chunks: list[list[EpisodeTask]], workers: int) -> Iterable[list[dict[str, Any]]]:
+def _local_backend(tasks: list[EpisodeTask], workers: int) -> Iterable[dict[str, Any]]:
     if workers <= 1:
-        cache: dict = {}  # in-process: envs and policies live for this run only
+        cache: OrderedDict = OrderedDict()  # in-process: envs and policies live for this run only
         try:
-            for chunk in chunks:
-                yield run_chunk(chunk, cache)
+            for task in tasks:
+                yield run_task(task, cache)
         finally:
             for env, *_ in cache.values():
                 env.close()
         return
     # spawn, not fork: a forked torch (SB3 agents) can deadlock, and fresh workers match ray's.
     with mp.get_context("spawn").Pool(processes=workers, initializer=_worker_init) as pool:
-        yield from pool.imap_unordered(run_chunk, chunks)
+        yield from pool.imap_unordered(run_task, tasks)
 
 
 BACKENDS = ("local", "ray")
 
 
-def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: int = 1,
-                 chunk_size: int | None = None, progress: bool = True,
-                 on_chunk: Callable[[list[dict[str, Any]]], None] | None = None) -> list[dict[str, Any]]:
+def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: int = 1, progress: bool = True,
+                 on_row: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Run episodes on a backend (``local``: a spawn process pool of ``workers``, serial for 1;
-    ``ray``: Ray core tasks) and return their rows in the order of ``tasks``. ``on_chunk`` is
-    called with the rows of every finished chunk (the suite uses it to checkpoint the CSV)."""
+    ``ray``: Ray core tasks), one task per episode, and return their rows in the order of
+    ``tasks``. ``on_row`` is called with the row of every finished episode, as it finishes (the
+    suite uses it to checkpoint the CSV)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
@@ -386,8 +399,8 @@ def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: 
     tasks = list(tasks)
     if not tasks:
         return []
-    chunks = _chunks(tasks, int(workers), chunk_size)
-    source = _ray_backend(chunks, int(workers)) if backend == "ray" else _local_backend(chunks, int(workers))
+    ordered = _ordered_by_group(tasks)
+    source = _ray_backend(ordered, int(workers)) if backend == "ray" else _local_backend(ordered, int(workers))
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -395,13 +408,12 @@ def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: 
         bar = tqdm(total=len(tasks), unit="episode", desc=f"{backend} x{workers}", dynamic_ncols=True)
     by_key: dict[EpisodeKey, dict[str, Any]] = {}
     try:
-        for rows in source:
-            for row in rows:
-                by_key[row_key(row)] = row
-            if on_chunk is not None:
-                on_chunk(rows)
+        for row in source:
+            by_key[row_key(row)] = row
+            if on_row is not None:
+                on_row(row)
             if bar is not None:
-                bar.update(len(rows))
+                bar.update(1)
     finally:
         if bar is not None:
             bar.close()
@@ -439,17 +451,16 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
         return [{k: _parse(k, r[k]) if k in columns else None for k in ROW_FIELDS} for r in reader]
 
 
-def write_rows_atomic(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:
-    """Write rows as CSV through a temp file in the same folder and ``os.replace`` (never half-written)."""
+def write_atomic(path: str | Path, write: Callable[[IO], None], binary: bool = False) -> Path:
+    """Call ``write(fh)`` on a temp file in ``path``'s folder, then ``os.replace`` it onto ``path``:
+    readers see the old file or the whole new one, never a half-written one (the temp file is
+    removed if ``write`` fails)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=ROW_FIELDS, extrasaction="ignore", lineterminator="\n")
-            writer.writeheader()
-            for row in rows:
-                writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -457,6 +468,18 @@ def write_rows_atomic(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    return path
+
+
+def write_rows_atomic(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Write rows as CSV through :func:`write_atomic` (never half-written)."""
+    def write(fh: IO) -> None:
+        writer = csv.DictWriter(fh, fieldnames=ROW_FIELDS, extrasaction="ignore", lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+
+    write_atomic(path, write)
 
 
 @dataclass
@@ -552,15 +575,27 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
     if cached:
         log(f"[overtake-bench] {cached} of {len(tasks)} episodes found in {csv_path}; running {len(todo)}")
 
-    def checkpoint(rows: list[dict[str, Any]]) -> None:
-        for row in rows:
-            table[row_key(row)] = row
+    unsaved = 0
+    last_save = time.monotonic()
+
+    def save() -> None:
+        nonlocal unsaved, last_save
         if csv_path is not None:
             write_rows_atomic(csv_path, _sorted_rows(table.values()))
+        unsaved, last_save = 0, time.monotonic()
 
-    run_episodes(todo, backend=backend, workers=workers, progress=progress, on_chunk=checkpoint)
-    if csv_path is not None and not todo:
-        write_rows_atomic(csv_path, _sorted_rows(table.values()))
+    def checkpoint(row: dict[str, Any]) -> None:
+        nonlocal unsaved
+        table[row_key(row)] = row
+        unsaved += 1
+        if time.monotonic() - last_save >= CHECKPOINT_INTERVAL_S:
+            save()
+
+    try:
+        run_episodes(todo, backend=backend, workers=workers, progress=progress, on_row=checkpoint)
+    finally:  # also on Ctrl-C or a failed episode: keep every finished one
+        if unsaved or not todo:
+            save()
     return SuiteResult(rows=[table[t.key()] for t in tasks], computed=len(todo), cached=cached, skipped=skipped)
 
 

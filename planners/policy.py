@@ -279,8 +279,15 @@ def trajectory_collides(traj: TimedTrajectory, traffic_position: np.ndarray, tra
     t = traj.t[keep]
     ego = np.stack([traj.x[keep], traj.y[keep]], axis=1)  # (k, 2)
     other = traffic_position[:, None, :] + t[None, :, None] * traffic_velocity[:, None, :]  # (n, k, 2)
-    rel = (ego[None] - other) / semi_axes
-    return bool((np.hypot(rel[..., 0], rel[..., 1]) < 1.0).any())
+    rel = ego[None] - other
+    return bool(inside_ellipse(rel[..., 0], rel[..., 1], semi_axes).any())
+
+
+def inside_ellipse(dx: np.ndarray, dy: np.ndarray, semi_axes: np.ndarray) -> np.ndarray:
+    """Whether the relative positions (``dx``, ``dy``) [m] (broadcast together) lie strictly inside
+    the road-aligned ellipse with ``semi_axes`` [m]: the collision test of the planner's final
+    trajectory check and of the Frenet baseline (its VO is the same test in scaled coordinates)."""
+    return np.hypot(np.asarray(dx) / semi_axes[0], np.asarray(dy) / semi_axes[1]) < 1.0
 
 
 def braking_trajectory(path_xy: np.ndarray, v0: float, a0: float, deceleration: float, v_end: float) -> TimedTrajectory:

@@ -181,7 +181,8 @@ def test_collision_check_against_brute_force() -> None:
     D, S = B.polynomial_states(lat, np.array([3.0, 3.0]), t), B.polynomial_states(lon, np.array([3.0] * 3), t)
     scene = B.Scene(x=np.array([25.0, -20.0]), y=np.array([4.0, 0.0]), v=np.array([6.0, 7.0]),
                     lane=np.array([1, 0]), ego_y=4.0, ego_heading=0.0, ego_speed=12.0, ego_lane=1)
-    first, hits, headway = B.check_candidates(S, D, scene, t, cfg)
+    semi_axes = np.array([5.0, 2.0]) * math.sqrt(2.0) + cfg.k_sigma * 0.1  # the paper planner's VO ellipse
+    first, hits, headway = B.check_candidates(S, D, scene, t, cfg, semi_axes)
     for i in range(2):
         for j in range(3):
             hit_times = []
@@ -189,7 +190,7 @@ def test_collision_check_against_brute_force() -> None:
                 for m in range(2):
                     dx = scene.x[m] + scene.v[m] * tk - S[j, 0, k]
                     dy = scene.y[m] - D[i, 0, k]
-                    if abs(dx) < 5.0 + cfg.margin_lon and abs(dy) < 2.0 + cfg.margin_lat:
+                    if (dx / semi_axes[0]) ** 2 + (dy / semi_axes[1]) ** 2 < 1.0:
                         hit_times.append(tk)
                         break
             assert hits[i, j] == len(hit_times)

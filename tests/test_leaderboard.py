@@ -8,6 +8,7 @@ import importlib.util
 import json
 import math
 import sys
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -175,6 +176,51 @@ def test_resume_skips_finished_episodes(tmp_path: Path, monkeypatch: pytest.Monk
     assert len(calls) == 8 and len(R.read_rows(path)) == 7
 
 
+def test_interrupted_suite_keeps_every_finished_episode(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = []
+    real_play = R._play
+
+    def failing_third(env, policy, seed):  # noqa: ANN001 -- the run is cut off at its third episode
+        calls.append(seed)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real_play(env, policy, seed)
+
+    monkeypatch.setattr(R, "_play", failing_third)
+    monkeypatch.setattr(R, "CHECKPOINT_INTERVAL_S", 3600.0)  # no periodic save: the final one must do it
+    path = tmp_path / "lb.csv"
+    with pytest.raises(KeyboardInterrupt):
+        R.run_suite(["constant-speed"], ["overtake-v0"], 5, csv_path=path, progress=False, log=lambda m: None)
+    assert [r["seed"] for r in R.read_rows(path)] == [10_000, 10_001]
+    assert not [p for p in tmp_path.iterdir() if p.name != "lb.csv"]  # no temp file left behind
+    resumed = R.run_suite(["constant-speed"], ["overtake-v0"], 5, csv_path=path, progress=False, log=lambda m: None)
+    assert calls[3:] == [10_002, 10_003, 10_004] and resumed.cached == 2 and resumed.computed == 3
+
+
+def test_worker_cache_keeps_the_latest_groups_and_closes_the_rest(monkeypatch: pytest.MonkeyPatch) -> None:
+    closed = []
+    made = []
+
+    class FakeEnv:
+        def __init__(self, env_id: str) -> None:
+            self.env_id = env_id
+
+        def close(self) -> None:
+            closed.append(self.env_id)
+
+    monkeypatch.setattr(R, "_make_env", lambda env_id, config: made.append(env_id) or FakeEnv(env_id))
+    monkeypatch.setattr(R, "_make_task_policy", lambda task: None)
+    monkeypatch.setattr(R, "_play", lambda env, policy, seed: {"seed": seed})
+    monkeypatch.setattr(R, "_row", lambda task, metrics, code_hash: metrics)
+    cache: OrderedDict = OrderedDict()
+    env_ids = ["overtake-v0", "overtake-dense-v0", "overtake-v0", "overtake-twoway-v0"]
+    for i, env_id in enumerate(env_ids):
+        assert R.run_task(R.EpisodeTask("constant-speed", env_id, 10_000 + i), cache, cache_size=2) == {"seed": 10_000 + i}
+    # overtake-v0 was reused (no second env), and it was used more recently than dense, so dense went
+    assert made == ["overtake-v0", "overtake-dense-v0", "overtake-twoway-v0"] and closed == ["overtake-dense-v0"]
+    assert [k[1] for k in cache] == ["overtake-v0", "overtake-twoway-v0"]
+
+
 def test_evaluation_seeds_are_disjoint_from_training() -> None:
     seeds = R.evaluation_seeds(100, seed=3)
     assert seeds[0] == 10_003 and len(seeds) == 100 and min(seeds) >= R.TRAINING_SEED_LIMIT
@@ -205,7 +251,7 @@ def test_local_pool_equals_serial() -> None:
     tasks = [R.EpisodeTask("constant-speed", env_id, s) for env_id in ("overtake-v0", "overtake-dense-v0")
              for s in R.evaluation_seeds(4)]
     serial = R.run_episodes(tasks, workers=1, progress=False)
-    pooled = R.run_episodes(tasks, workers=2, chunk_size=3, progress=False)
+    pooled = R.run_episodes(tasks, workers=2, progress=False)
     assert [r["seed"] for r in pooled] == [t.seed for t in tasks]
     assert all(_same_row(a, b) for a, b in zip(serial, pooled))
 

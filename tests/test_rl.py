@@ -153,15 +153,15 @@ def test_env_config_matches_the_harness_registry():
 # --------------------------------------------------------------------------- training smoke tests
 
 def test_ppo_smoke_train_save_reload_predict(tmp_path):
-    """End to end: train() -> checkpoint + metadata + Monitor logs -> the harness loader predicts."""
-    meta = train.train("ppo", "overtake-v0", steps=1024, seed=0, n_envs=2, out=tmp_path, eval_episodes=2,
+    """End to end, a few thousand steps: train() -> checkpoint + metadata + Monitor logs -> the harness loader predicts."""
+    meta = train.train("ppo", "overtake-v0", steps=4096, seed=0, n_envs=2, out=tmp_path, eval_episodes=2,
                        vec="dummy", print_every=10**9)
     zip_path = tmp_path / "ppo-overtake-v0-seed0.zip"
     assert zip_path.is_file() and zip_path.stat().st_size < 5e6
     saved = json.loads((tmp_path / "ppo-overtake-v0-seed0.json").read_text())
     assert saved["env_config"] == {"action": {"type": "continuous", "normalized": True}}
     assert saved["algo"] == "ppo" and saved["env_id"] == "overtake-v0" and saved["seed"] == 0
-    assert saved["steps"] >= 1024 and saved["wall_time_s"] > 0
+    assert saved["steps"] >= 4096 and saved["wall_time_s"] > 0
     assert set(saved["versions"]) >= {"stable-baselines3", "torch", "gymnasium", "highway-env", "overtake-env"}
     ev = saved["eval"]
     assert ev["episodes"] == 2 and ev["seeds"] == [10_000, 10_001]
@@ -310,7 +310,7 @@ def test_plateau_check_compares_the_last_stretch_with_the_one_before():
     # success stuck at 0 while the reward still climbs (1.0 before, 1.2 in the last stretch): not flat
     climbing = learning_curves.RunCurve("sac", "overtake-twoway-v0", 0, steps, rising * 0.4 + 0.8, np.zeros(100))
     table = learning_curves.plateau_table([up, flat, flat2, down, climbing]).splitlines()
-    assert table[2] == "| dqn | overtake-v0 | 0 | 1k | 1.00 | 0.50 | +0.50 | +0.00 | no (success rising) |"
-    assert table[3] == "| ppo | overtake-v0 | 0,1 | 1k | 0.51 | 0.51 | +0.00 | +0.00 | yes |"
-    assert table[4] == "| sac | overtake-twoway-v0 | 0 | 1k | 0.00 | 0.00 | +0.00 | +0.20 | no (reward rising) |"
-    assert table[5] == "| sac | overtake-v0 | 0 | 1k | 0.00 | 0.50 | -0.50 | +0.00 | no (success falling) |"
+    assert table[2] == "| dqn | overtake-v0 | 0 | 1k | 1.00 | 0.50 | +0.50 | +0.00 | no (success rising) | +0.50 | 0/1 |"
+    assert table[3] == "| ppo | overtake-v0 | 0,1 | 1k | 0.51 | 0.51 | +0.00 | +0.00 | yes | +0.00 +0.00 | 2/2 |"
+    assert table[4] == "| sac | overtake-twoway-v0 | 0 | 1k | 0.00 | 0.00 | +0.00 | +0.20 | no (reward rising) | +0.00 | 0/1 |"
+    assert table[5] == "| sac | overtake-v0 | 0 | 1k | 0.00 | 0.50 | -0.50 | +0.00 | no (success falling) | -0.50 | 0/1 |"
