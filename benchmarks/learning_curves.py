@@ -31,6 +31,8 @@ from typing import Sequence
 
 import numpy as np
 
+from benchmarks.runner import write_atomic
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_LOGS = REPO_ROOT / "results" / "models" / "logs"
 DEFAULT_OUT = REPO_ROOT / "results" / "models" / "learning_curves.png"
@@ -148,11 +150,10 @@ def plot_learning_curves(runs: Sequence[RunCurve], out: Path, window: int = 100,
         axes[0, col].legend(loc="lower right", fontsize="small")
     fig.suptitle("SB3 training curves (Monitor logs; stochastic training policy)")
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
-    plt.close(fig)
-    return out
+    try:
+        return write_atomic(out, lambda fh: fig.savefig(fh, format="png", dpi=dpi), binary=True)
+    finally:
+        plt.close(fig)
 
 
 def plateau_change(steps: np.ndarray, values: np.ndarray, fraction: float = PLATEAU_FRACTION) -> tuple[float, float]:
