@@ -451,18 +451,28 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
         return [{k: _parse(k, r[k]) if k in columns else None for k in ROW_FIELDS} for r in reader]
 
 
+def _umask() -> int:
+    """The process umask (read by setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_atomic(path: str | Path, write: Callable[[IO], None], binary: bool = False) -> Path:
     """Call ``write(fh)`` on a temp file in ``path``'s folder, then ``os.replace`` it onto ``path``:
     readers see the old file or the whole new one, never a half-written one (the temp file is
-    removed if ``write`` fails)."""
+    removed if ``write`` fails). The file gets the permissions of the one it replaces, else those
+    of a plain ``open`` (0o666 minus the umask; ``mkstemp``'s own are 0o600)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -7,6 +7,7 @@ import csv
 import importlib.util
 import json
 import math
+import os
 import sys
 from collections import OrderedDict
 from pathlib import Path
@@ -127,6 +128,18 @@ def test_atomic_write_roundtrip_and_no_temp_files(tmp_path: Path) -> None:
     assert back[1]["min_ttc_s"] == 0.0 and back[0]["min_ttc_s"] == math.inf
     with path.open() as fh:
         assert next(csv.reader(fh)) == R.ROW_FIELDS
+
+
+def test_atomic_write_keeps_permissions_or_uses_those_of_open(tmp_path: Path) -> None:
+    mask = os.umask(0o027)
+    try:
+        fresh = R.write_atomic(tmp_path / "new.md", lambda fh: fh.write("x"))
+        assert fresh.stat().st_mode & 0o777 == 0o640  # 0o666 minus the umask, not mkstemp's 0o600
+    finally:
+        os.umask(mask)
+    os.chmod(fresh, 0o604)
+    R.write_atomic(fresh, lambda fh: fh.write(b"y"), binary=True)
+    assert fresh.stat().st_mode & 0o777 == 0o604 and fresh.read_text() == "y"
 
 
 def test_atomic_write_failure_leaves_old_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
