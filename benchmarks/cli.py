@@ -20,6 +20,7 @@ Subcommands::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shlex
@@ -27,7 +28,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 DEFAULT_EPISODES = 100
 """Episodes per (policy, env) of the default leaderboard suite (measured: see leaderboard.md)."""
@@ -285,14 +286,31 @@ DELEGATED = {
 """Subcommands that hand their arguments to another module's ``main`` (``overtake-bench NAME --help``)."""
 
 
-def _interrupt_on_sigterm() -> None:
-    """Make SIGTERM (``timeout``, a job scheduler) raise KeyboardInterrupt like Ctrl-C, so an
-    interrupted suite saves its finished episodes (``benchmarks.runner.run_suite``)."""
-    def interrupt(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C's KeyboardInterrupt; ``signum`` gives the exit status 128 + signum."""
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, interrupt)
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _sigterm_raises_interrupted() -> Iterator[None]:
+    """While inside, SIGTERM (``timeout``, a job scheduler) raises :class:`Interrupted`, so an
+    interrupted suite saves its finished episodes (``benchmarks.runner.run_suite``); the previous
+    handler is restored on exit. A no-op outside the main thread (signals go there only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise Interrupted(signum)
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -309,18 +327,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     rest = argv[1:]
     if args.command == "list":
         return _cmd_list()
-    _interrupt_on_sigterm()
     try:
-        if args.command == "leaderboard":
-            import overtake_env
+        with _sigterm_raises_interrupted():
+            if args.command == "leaderboard":
+                import overtake_env
 
-            _check_names(parser, args.policies or [], args.envs or list(overtake_env.ENV_IDS))
-            return _cmd_leaderboard(args, rest)
-        return _cmd_ci(args, rest, parser)
-    except KeyboardInterrupt:
-        print("[overtake-bench] interrupted; the finished episodes are saved in the CSV, rerun the same "
-              "command to resume", file=sys.stderr)
-        return 130
+                _check_names(parser, args.policies or [], args.envs or list(overtake_env.ENV_IDS))
+                return _cmd_leaderboard(args, rest)
+            return _cmd_ci(args, rest, parser)
+    except KeyboardInterrupt as exc:
+        saved = " (finished episodes are in the CSV under --out; rerun the same command to resume)" \
+            if getattr(args, "out", None) is not None else ""
+        print(f"[overtake-bench] interrupted{saved}", file=sys.stderr)
+        return 128 + (exc.signum if isinstance(exc, Interrupted) else signal.SIGINT)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ import numpy as np
 from scipy import stats
 
 from benchmarks.policies import MIN_TRAIN_SEEDS, TRAIN_STEPS, train_command
-from benchmarks.runner import COMFORT_BOUNDS, EVAL_SEED_BASE, TRAINING_SEED_LIMIT, write_atomic
+from benchmarks.runner import COMFORT_BOUNDS, EVAL_SEED_BASE, TRAINING_SEED_LIMIT, image_format, write_atomic
 
 RATE_METRICS = ("success", "collision", "offroad", "comfortable")
 """Boolean per-episode metrics, reported as rates with Wilson intervals."""
@@ -345,7 +345,7 @@ def plot_success_vs_comfort(rows: Sequence[dict[str, Any]], path: str | Path, co
     ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8, frameon=False)
     fig.tight_layout()
     try:
-        return write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=PLOT_DPI), binary=True)
+        return write_atomic(path, lambda fh: fig.savefig(fh, format=image_format(path), dpi=PLOT_DPI), binary=True)
     finally:
         plt.close(fig)
 

@@ -31,7 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
-from benchmarks.runner import write_atomic
+from benchmarks.runner import image_format, write_atomic
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_LOGS = REPO_ROOT / "results" / "models" / "logs"
@@ -151,7 +151,7 @@ def plot_learning_curves(runs: Sequence[RunCurve], out: Path, window: int = 100,
     fig.suptitle("SB3 training curves (Monitor logs; stochastic training policy)")
     fig.tight_layout()
     try:
-        return write_atomic(out, lambda fh: fig.savefig(fh, format="png", dpi=dpi), binary=True)
+        return write_atomic(out, lambda fh: fig.savefig(fh, format=image_format(out), dpi=dpi), binary=True)
     finally:
         plt.close(fig)
 

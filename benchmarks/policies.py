@@ -300,12 +300,18 @@ def _baseline_sources(env_id: str, train_seed: int | None) -> list[str]:
     return ["benchmarks/baselines.py"]
 
 
+def _frenet_sources(env_id: str, train_seed: int | None) -> list[str]:
+    """The Frenet lattice also runs the paper planner's collision ellipse (its k_sigma default too)."""
+    return ["benchmarks/baselines.py", "planners/policy.py", "planners/velocity_obstacle.py"]
+
+
 register_policy("constant-speed", _baseline_factory("ConstantSpeedPolicy"), sources=_baseline_sources,
                 description="zero acceleration, lane keeping (the floor)")
 register_policy("idm-mobil", _baseline_factory("IDMMobilPolicy"), sources=_baseline_sources,
                 description="highway-env IDM + MOBIL on the observation (home-lane bias, oncoming check)")
-register_policy("frenet", _baseline_factory("FrenetLatticePolicy"), sources=_baseline_sources,
-                description="Werling et al. 2010 Frenet lattice (quintic d, quartic s), CV collision check")
+register_policy("frenet", _baseline_factory("FrenetLatticePolicy"), sources=_frenet_sources,
+                description="Werling et al. 2010 Frenet lattice (quintic d, quartic s), the paper planner's "
+                            "collision ellipse on CV predictions")
 
 
 # --------------------------------------------------------------------------- the paper's planners

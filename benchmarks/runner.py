@@ -54,7 +54,10 @@ import json
 import math
 import multiprocessing as mp
 import os
-import tempfile
+import contextlib
+import secrets
+import signal
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -66,6 +69,8 @@ import numpy as np
 from benchmarks.policies import (check_train_seed, get_policy_spec, list_policies, make_policy, policy_availability,
                                  policy_code_hash, policy_env_config, policy_train_seeds)
 
+RAY_WAIT_BATCH = 64
+"""Most finished Ray tasks the backend collects per ``ray.wait``."""
 CHECKPOINT_INTERVAL_S = 5.0
 """At most this often [s] the suite rewrites the per-episode CSV while episodes finish."""
 EVAL_SEED_BASE = 10_000
@@ -119,6 +124,7 @@ __all__ = [
     "run_episodes",
     "run_suite",
     "suite_train_seeds",
+    "image_format",
     "write_atomic",
     "write_rows_atomic",
 ]
@@ -312,12 +318,19 @@ def run_task(task: EpisodeTask, cache: OrderedDict | None = None, cache_size: in
     """Run one episode in this process and return its row, reusing the env and policy of its
     (policy, env, training seed, config) group from ``cache`` (default: this worker process's
     cache; the least recently used group beyond ``cache_size`` is closed and dropped)."""
+    if isinstance(cache_size, bool) or not isinstance(cache_size, int) or cache_size < 1:
+        raise ValueError(f"cache_size must be an integer >= 1, got {cache_size!r}")
     cache = _WORKER_CACHE if cache is None else cache
     key = task.group()
     if key in cache:
         cache.move_to_end(key)
     else:
-        cache[key] = (_make_env(task.env_id, task.effective_config()), _make_task_policy(task), task.code_hash())
+        env = _make_env(task.env_id, task.effective_config())
+        try:
+            cache[key] = (env, _make_task_policy(task), task.code_hash())
+        except BaseException:
+            env.close()
+            raise
         while len(cache) > cache_size:
             cache.popitem(last=False)[1][0].close()
     env, policy, code_hash = cache[key]
@@ -356,13 +369,17 @@ def _ray_backend(tasks: list[EpisodeTask], workers: int) -> Iterable[dict[str, A
     except ImportError as exc:
         raise RuntimeError("the 'ray' backend needs Ray: `pip install -e '.[ray]'` (or use --backend local)") from exc
     if not ray.is_initialized():
+        in_main = threading.current_thread() is threading.main_thread()
+        sigterm = signal.getsignal(signal.SIGTERM) if in_main else None
         ray.init(**ray_init_kwargs(workers))
+        if in_main:  # ray.init installs its own SIGTERM handler (sys.exit); keep the caller's
+            signal.signal(signal.SIGTERM, sigterm)
     remote_task = ray.remote(num_cpus=1)(run_task)
     pending = [remote_task.remote(task) for task in tasks]
     try:
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
+        while pending:  # up to RAY_WAIT_BATCH results per wait: one wait per result is O(tasks^2)
+            done, pending = ray.wait(pending, num_returns=min(len(pending), RAY_WAIT_BATCH), timeout=1.0)
+            yield from ray.get(done)
     finally:
         for ref in pending:  # interrupted: do not leave the cluster busy with this suite
             ray.cancel(ref)
@@ -407,13 +424,14 @@ def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: 
 
         bar = tqdm(total=len(tasks), unit="episode", desc=f"{backend} x{workers}", dynamic_ncols=True)
     by_key: dict[EpisodeKey, dict[str, Any]] = {}
-    try:
-        for row in source:
-            by_key[row_key(row)] = row
-            if on_row is not None:
-                on_row(row)
-            if bar is not None:
-                bar.update(1)
+    try:  # closing: stop the pool / cancel the Ray tasks now, also when the loop body raises
+        with contextlib.closing(source):
+            for row in source:
+                by_key[row_key(row)] = row
+                if on_row is not None:
+                    on_row(row)
+                if bar is not None:
+                    bar.update(1)
     finally:
         if bar is not None:
             bar.close()
@@ -451,34 +469,35 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
         return [{k: _parse(k, r[k]) if k in columns else None for k in ROW_FIELDS} for r in reader]
 
 
-def _umask() -> int:
-    """The process umask (read by setting it and setting it back)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def write_atomic(path: str | Path, write: Callable[[IO], None], binary: bool = False) -> Path:
     """Call ``write(fh)`` on a temp file in ``path``'s folder, then ``os.replace`` it onto ``path``:
     readers see the old file or the whole new one, never a half-written one (the temp file is
     removed if ``write`` fails). The file gets the permissions of the one it replaces, else those
-    of a plain ``open`` (0o666 minus the umask; ``mkstemp``'s own are 0o600)."""
-    path = Path(path)
+    of a plain ``open`` (0o666 minus the umask; ``tempfile.mkstemp`` would give 0o600)."""
+    path = Path(os.path.realpath(path))  # through a symlink: replace its target, keep the link
     path.parent.mkdir(parents=True, exist_ok=True)
-    mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = str(path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the kernel applies the umask
     try:
         with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
-        os.chmod(tmp, mode)
+        try:
+            os.chmod(tmp, os.stat(path).st_mode & 0o7777)
+        except FileNotFoundError:
+            pass  # a new file: open's permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return path
+
+
+def image_format(path: str | Path) -> str:
+    """The matplotlib format a figure saved to ``path`` should have: its suffix (``png`` if none)."""
+    return Path(path).suffix.lstrip(".").lower() or "png"
 
 
 def write_rows_atomic(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:
@@ -603,9 +622,15 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
 
     try:
         run_episodes(todo, backend=backend, workers=workers, progress=progress, on_row=checkpoint)
-    finally:  # also on Ctrl-C or a failed episode: keep every finished one
-        if unsaved or not todo:
-            save()
+    except BaseException:  # Ctrl-C, SIGTERM via the CLI, a failed episode: keep every finished one
+        if unsaved:
+            try:
+                save()
+            except Exception as exc:  # do not hide the original error behind this one
+                log(f"[overtake-bench] could not save the finished episodes to {csv_path}: {exc}")
+        raise
+    if unsaved or not todo:
+        save()
     return SuiteResult(rows=[table[t.key()] for t in tasks], computed=len(todo), cached=cached, skipped=skipped)
 
 

@@ -285,6 +285,22 @@ def test_bad_inputs_raise() -> None:
         B.DrivingContext.from_env(env)
 
 
+def test_frenet_collision_ellipse_is_the_paper_planners() -> None:
+    from planners.policy import PaperPlanner
+
+    for sigma in (0.1, 0.5):
+        env = gym.make("overtake-v0", config={"noise_position_std": sigma})
+        ctx = B.DrivingContext.from_env(env)
+        assert ctx.position_sigma == sigma
+        frenet = B.FrenetLatticePolicy(ctx)
+        # the VO ellipse of the paper planner on the same env: 5 sqrt2 x 2 sqrt2 m + k_sigma sigma
+        np.testing.assert_allclose(frenet.semi_axes, PaperPlanner(env).semi_axes)
+        np.testing.assert_allclose(frenet.semi_axes, np.array([5.0, 2.0]) * math.sqrt(2.0) + 2.0 * sigma)
+        env.close()
+    with pytest.raises(ValueError, match="position_sigma"):
+        B.DrivingContext(layout=ctx.layout, lanes_count=2, dt=0.1, position_sigma=-1.0)
+
+
 def test_normalized_action_space_is_respected() -> None:
     env = gym.make("overtake-v0", config={"action": {"type": "continuous", "normalized": True}})
     ctx = B.DrivingContext.from_env(env)

@@ -210,6 +210,37 @@ def test_interrupted_suite_keeps_every_finished_episode(tmp_path: Path, monkeypa
     assert calls[3:] == [10_002, 10_003, 10_004] and resumed.cached == 2 and resumed.computed == 3
 
 
+def test_suite_checkpoints_the_csv_while_episodes_finish(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    saved = []
+    real_write = R.write_rows_atomic
+    monkeypatch.setattr(R, "write_rows_atomic", lambda path, rows: saved.append(len(rows)) or real_write(path, rows))
+    monkeypatch.setattr(R, "CHECKPOINT_INTERVAL_S", 0.0)  # save after every finished episode
+    R.run_suite(["constant-speed"], ["overtake-v0"], 3, csv_path=tmp_path / "lb.csv", progress=False, log=lambda m: None)
+    assert saved == [1, 2, 3]
+
+
+def test_sigterm_raises_interrupted_and_the_cli_exits_143(monkeypatch: pytest.MonkeyPatch) -> None:
+    import signal
+
+    from benchmarks import cli
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(cli.Interrupted) as caught:
+        with cli._sigterm_raises_interrupted():
+            os.kill(os.getpid(), signal.SIGTERM)
+            import time
+            time.sleep(1.0)  # the handler runs before this returns
+    assert caught.value.signum == signal.SIGTERM and signal.getsignal(signal.SIGTERM) is before
+
+    def terminated(args, rest):  # noqa: ANN001
+        raise cli.Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(cli, "_cmd_leaderboard", terminated)
+    assert main(["leaderboard", "--policies", "constant-speed", "--episodes", "1"]) == 143
+    monkeypatch.setattr(cli, "_cmd_leaderboard", lambda args, rest: (_ for _ in ()).throw(KeyboardInterrupt()))
+    assert main(["leaderboard", "--policies", "constant-speed", "--episodes", "1"]) == 130
+
+
 def test_worker_cache_keeps_the_latest_groups_and_closes_the_rest(monkeypatch: pytest.MonkeyPatch) -> None:
     closed = []
     made = []
@@ -261,8 +292,11 @@ def test_episode_metrics_comfort_and_outcome() -> None:
 # --------------------------------------------------------------------------- backends
 
 def test_local_pool_equals_serial() -> None:
-    tasks = [R.EpisodeTask("constant-speed", env_id, s) for env_id in ("overtake-v0", "overtake-dense-v0")
-             for s in R.evaluation_seeds(4)]
+    # more (policy, env) groups than a worker caches, interleaved, so envs and policies are evicted
+    # and rebuilt: every episode must still equal the serial run's
+    groups = [(p, e) for e in ("overtake-v0", "overtake-dense-v0", "overtake-twoway-v0") for p in ("constant-speed", "idm-mobil")]
+    assert len(groups) > R.WORKER_CACHE_SIZE
+    tasks = [R.EpisodeTask(p, e, s) for s in R.evaluation_seeds(2) for p, e in groups]
     serial = R.run_episodes(tasks, workers=1, progress=False)
     pooled = R.run_episodes(tasks, workers=2, progress=False)
     assert [r["seed"] for r in pooled] == [t.seed for t in tasks]
@@ -553,8 +587,9 @@ def test_files_fingerprint_sees_bytes_names_and_missing_files(tmp_path: Path) ->
 
 def test_policy_code_hash_of_the_registered_policies() -> None:
     h = P.policy_code_hash
-    # The three baselines share their module; the two planners share planners/; each checkpoint differs.
-    assert h("constant-speed", "overtake-v0") == h("frenet", "overtake-dense-v0")
+    # constant-speed and IDM+MOBIL share their module; Frenet also hashes the planner files of its
+    # collision ellipse; the two planners share planners/; each checkpoint differs.
+    assert h("constant-speed", "overtake-v0") == h("idm-mobil", "overtake-dense-v0") != h("frenet", "overtake-v0")
     assert h("paper", "overtake-v0") == h("heuristic", "overtake-v0") != h("frenet", "overtake-v0")
     seeds = P.policy_train_seeds("ppo", "overtake-v0")
     if len(seeds) >= 2:
