@@ -345,9 +345,10 @@ def plot_success_vs_comfort(rows: Sequence[dict[str, Any]], path: str | Path, co
     ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8, frameon=False)
     fig.tight_layout()
     try:
-        return write_atomic(path, lambda fh: fig.savefig(fh, format=image_format(path), dpi=PLOT_DPI), binary=True)
+        write_atomic(path, lambda fh: fig.savefig(fh, format=image_format(path), dpi=PLOT_DPI), binary=True)
     finally:
         plt.close(fig)
+    return Path(path)
 
 
 def write_report(rows: Sequence[dict[str, Any]], out_dir: str | Path, command: str,

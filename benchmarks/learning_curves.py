@@ -151,9 +151,10 @@ def plot_learning_curves(runs: Sequence[RunCurve], out: Path, window: int = 100,
     fig.suptitle("SB3 training curves (Monitor logs; stochastic training policy)")
     fig.tight_layout()
     try:
-        return write_atomic(out, lambda fh: fig.savefig(fh, format=image_format(out), dpi=dpi), binary=True)
+        write_atomic(out, lambda fh: fig.savefig(fh, format=image_format(out), dpi=dpi), binary=True)
     finally:
         plt.close(fig)
+    return Path(out)
 
 
 def plateau_change(steps: np.ndarray, values: np.ndarray, fraction: float = PLATEAU_FRACTION) -> tuple[float, float]:
