@@ -47,17 +47,14 @@ ACTION_DISCRETE_META = {"action": {"type": "discrete_meta"}}
 """highway-env's DiscreteMetaAction (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER)."""
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-TRAIN_STEPS = {"ppo": 300_000, "sac": 100_000, "dqn": 500_000}
+TRAIN_STEPS = {"ppo": 300_000, "sac": 100_000, "dqn": 800_000}
 """Training budget per algorithm that the shipped checkpoints used (``steps`` in their metadata),
-except where :data:`TRAIN_STEPS_PER_ENV` says otherwise."""
-TRAIN_STEPS_PER_ENV = {("dqn", "overtake-v0"): 800_000, ("dqn", "overtake-dense-v0"): 800_000,
-                       ("dqn", "overtake-slowdown-v0"): 800_000, ("dqn", "overtake-twoway-v0"): 800_000,
-                       ("sac", "overtake-dense-v0"): 200_000}
-"""(algo, env id) pairs whose shipped checkpoints trained longer (their training curves had not
-flattened at the algorithm's budget: DQN on overtake-v0 at 500k, still climbing out of its dip;
-DQN on dense at 400k and 600k with the earlier learning rates; DQN's reward on slowdown at 500k,
-still falling; DQN on twoway at 500k, its seeds' success still moving, -0.05 / +0.06 / +0.08; SAC's
-reward on dense at 100k)."""
+except where :data:`TRAIN_STEPS_PER_ENV` says otherwise. DQN at 500k had not flattened on any id
+(overtake-v0 still climbing out of its dip, slowdown's reward falling, dense at 400k-600k with
+earlier learning rates, twoway's seeds still moving -0.05 / +0.06 / +0.08)."""
+TRAIN_STEPS_PER_ENV = {("sac", "overtake-dense-v0"): 200_000}
+"""(algo, env id) pairs whose shipped checkpoints trained longer (SAC's reward on dense still rose
+at 100k)."""
 TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --steps {steps} --seed {seed}"
 """How to produce a missing RL checkpoint (quoted in error messages; see :func:`train_command`)."""
 MIN_TRAIN_SEEDS = 3
