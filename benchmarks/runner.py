@@ -48,13 +48,13 @@ interval's).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import json
 import math
 import multiprocessing as mp
 import os
-import contextlib
 import secrets
 import signal
 import threading
@@ -118,13 +118,13 @@ __all__ = [
     "config_hash",
     "episode_metrics",
     "evaluation_seeds",
+    "image_format",
     "read_rows",
     "row_key",
     "run_episode",
     "run_episodes",
     "run_suite",
     "suite_train_seeds",
-    "image_format",
     "write_atomic",
     "write_rows_atomic",
 ]
@@ -372,8 +372,8 @@ def _ray_backend(tasks: list[EpisodeTask], workers: int) -> Iterable[dict[str, A
         in_main = threading.current_thread() is threading.main_thread()
         sigterm = signal.getsignal(signal.SIGTERM) if in_main else None
         ray.init(**ray_init_kwargs(workers))
-        if in_main:  # ray.init installs its own SIGTERM handler (sys.exit); keep the caller's
-            signal.signal(signal.SIGTERM, sigterm)
+        if sigterm is not None:  # ray.init installs its own SIGTERM handler (sys.exit); keep the caller's
+            signal.signal(signal.SIGTERM, sigterm)  # (None: not in the main thread, or a handler set outside Python)
     remote_task = ray.remote(num_cpus=1)(run_task)
     pending = [remote_task.remote(task) for task in tasks]
     try:
