@@ -296,12 +296,12 @@ def _baseline_factory(cls_name: str) -> Callable[[str, dict], Any]:
 
 
 def _baseline_sources(env_id: str, train_seed: int | None) -> list[str]:
-    return ["benchmarks/baselines.py"]
+    return ["benchmarks/baselines"]
 
 
 def _frenet_sources(env_id: str, train_seed: int | None) -> list[str]:
     """The Frenet lattice also runs the paper planner's collision ellipse (its k_sigma default too)."""
-    return ["benchmarks/baselines.py", "planners/policy.py", "planners/velocity_obstacle.py"]
+    return ["benchmarks/baselines", "planners/policy.py", "planners/velocity_obstacle.py"]
 
 
 register_policy("constant-speed", _baseline_factory("ConstantSpeedPolicy"), sources=_baseline_sources,
