@@ -1,4 +1,4 @@
-"""Tests of the classical baselines (benchmarks/baselines.py): full episodes on every env,
+"""Tests of the classical baselines (the benchmarks/baselines package): full episodes on every env,
 behaviour in explicit scenarios, the Werling polynomials against independent solutions, and the
 IDM / MOBIL reconstruction against highway-env's own IDMVehicle on the same traffic."""
 
@@ -205,7 +205,8 @@ def test_collision_check_against_brute_force() -> None:
 
 def _hw_road(specs: list[tuple[int, float, float]], ego: tuple[int, float, float], target_speed: float):
     """highway-env road with IDMVehicles (traffic target speed = its speed, like our reconstruction)."""
-    road = Road(network=RoadNetwork.straight_road_network(2, length=2000.0, speed_limit=30), np_random=np.random.default_rng(0))
+    network = RoadNetwork.straight_road_network(2, length=2000.0, speed_limit=30)
+    road = Road(network=network, np_random=np.random.default_rng(0))
     me = IDMVehicle(road, [ego[1], 4.0 * ego[0]], 0.0, ego[2], target_speed=target_speed)
     road.vehicles.append(me)
     for lane, x, v in specs:

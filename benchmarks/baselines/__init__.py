@@ -15,28 +15,26 @@ One module per policy plus the shared observation decoding and lane keeping:
 * :mod:`.frenet`: ``frenet`` (:class:`FrenetLatticePolicy`), a Werling et al. 2010 lattice.
 """
 
+from benchmarks.baselines.common import DrivingContext, LaneKeepingGains, Scene, lane_keeping_steering, lane_of
+from benchmarks.baselines.constant_speed import ConstantSpeedPolicy
 from benchmarks.baselines.frenet import (
-    ConstantSpeedPolicy,
-    DrivingContext,
     FrenetConfig,
     FrenetLatticePolicy,
-    IDMMobilConfig,
-    IDMMobilPolicy,
-    IDMParameters,
-    LaneKeepingGains,
-    Scene,
     check_candidates,
-    idm_acceleration,
-    idm_desired_gap,
     jerk_cost,
-    lane_keeping_steering,
-    lane_neighbours,
-    lane_of,
-    mobil_decision,
-    oncoming_clear,
     polynomial_states,
     quartic_coefficients,
     quintic_coefficients,
+)
+from benchmarks.baselines.idm_mobil import (
+    IDMMobilConfig,
+    IDMMobilPolicy,
+    IDMParameters,
+    idm_acceleration,
+    idm_desired_gap,
+    lane_neighbours,
+    mobil_decision,
+    oncoming_clear,
 )
 
 __all__ = [
