@@ -531,8 +531,9 @@ def _rl_sources(algo: str) -> Callable[[str, int | None], list[Path | str]]:
             path = find_checkpoint(algo, env_id, train_seed=train_seed)
         except PolicyUnavailable:
             return []  # nothing to run: the hash of the common sources only
-        # train.py: the pickled BoundsScaledExtractor the policy network runs is imported from there
-        return [path, _vecnormalize_path(path), "benchmarks/train.py"]
+        # The policy network runs benchmarks.features_extractor; the shipped checkpoints import it
+        # through benchmarks.train (the path they pickled), so both are hashed.
+        return [path, _vecnormalize_path(path), "benchmarks/features_extractor.py", "benchmarks/train.py"]
 
     return sources
 

@@ -16,9 +16,10 @@ Writes, under ``--out`` (default ``results/models``):
 Action configs (the same as ``benchmarks.policies.RL_ALGORITHMS``): PPO and SAC drive the
 normalised ``[-1, 1]^2`` box, DQN highway-env's DiscreteMetaAction. The observation is the env's
 default feature vector; its entries range up to 150 m, so every policy scales it onto ``[-1, 1]``
-with the observation space's own bounds inside the network (:class:`BoundsScaledExtractor`,
-saved with the model, no running statistics and no VecNormalize file), so ``model.predict`` takes
-the raw env observation.
+with the observation space's own bounds inside the network
+(:class:`benchmarks.features_extractor.BoundsScaledExtractor`, re-exported here for the
+checkpoints that pickled this module's path; saved with the model, no running statistics and no
+VecNormalize file), so ``model.predict`` takes the raw env observation.
 
 Seeds: training env ``i`` of run seed ``k`` starts from ``reset(seed=100*k + i)`` (< 10_000, i.e.
 ``benchmarks.runner.TRAINING_SEED_LIMIT``) and then continues its own ``np_random`` stream; the
@@ -35,16 +36,16 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+from benchmarks.features_extractor import BoundsScaledExtractor  # re-exported: old checkpoints pickle this path
 from benchmarks.policies import RL_ALGORITHMS, check_rl_algo, distribution_versions
 
 EVAL_SEED_BASE = 10_000
@@ -126,26 +127,6 @@ __all__ = [
 ]
 
 
-class BoundsScaledExtractor(BaseFeaturesExtractor):
-    """Affine map of a bounded Box observation onto [-1, 1] with the space's own bounds (no
-    learned or running statistics, so the saved model takes the raw env observation)."""
-
-    def __init__(self, observation_space: spaces.Box) -> None:
-        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise TypeError(f"BoundsScaledExtractor needs a 1-D Box observation space, got {observation_space}")
-        low = np.asarray(observation_space.low, dtype=np.float64)
-        high = np.asarray(observation_space.high, dtype=np.float64)
-        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(high > low)):
-            raise ValueError("BoundsScaledExtractor needs finite bounds with high > low in every entry")
-        super().__init__(observation_space, features_dim=int(observation_space.shape[0]))
-        # Buffers (not parameters): moved with the module, stored in the state dict, never trained.
-        self.register_buffer("center", torch.as_tensor((high + low) / 2, dtype=torch.float32))
-        self.register_buffer("half_range", torch.as_tensor((high - low) / 2, dtype=torch.float32))
-
-    def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        return (observations.float() - self.center) / self.half_range
-
-
 def env_config_for(algo: str) -> dict:
     """The env config a checkpoint of ``algo`` is trained and must be run with (its action config)."""
     check_rl_algo(algo)
@@ -188,7 +169,7 @@ def _use_subproc(vec: str, n_envs: int) -> bool:
 
 def make_training_env(env_id: str, env_config: dict, seed: int, n_envs: int, monitor_dir: Path,
                       vec: str = "auto") -> Any:
-    """A Monitor-wrapped SB3 VecEnv of ``n_envs`` envs (SubprocVecEnv/forkserver or DummyVecEnv, see ``_use_subproc``)."""
+    """A Monitor-wrapped SB3 VecEnv of ``n_envs`` envs (SubprocVecEnv/forkserver or DummyVecEnv: ``_use_subproc``)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -330,7 +311,8 @@ def evaluate(model: Any, env_id: str, env_config: dict, episodes: int = 100,
 def package_versions() -> dict[str, str]:
     """Installed versions of the packages a checkpoint depends on."""
     return {"python": platform.python_version(),
-            **distribution_versions(("stable-baselines3", "torch", "gymnasium", "highway-env", "overtake-env", "numpy"))}
+            **distribution_versions(
+                ("stable-baselines3", "torch", "gymnasium", "highway-env", "overtake-env", "numpy"))}
 
 
 def _json_safe(value: Any) -> Any:
@@ -382,7 +364,7 @@ def train(algo: str, env_id: str, steps: int, seed: int = 0, n_envs: int | None 
         "env_config": env_config,
         "action": env_config["action"],
         "observation": "env default feature vector (raw); scaled onto [-1, 1] by the observation-space bounds "
-                       "inside the policy (benchmarks.train.BoundsScaledExtractor); no VecNormalize",
+                       "inside the policy (benchmarks.features_extractor.BoundsScaledExtractor); no VecNormalize",
         "steps": trained_steps,
         "wall_time_s": wall,
         "steps_per_s": trained_steps / wall,
@@ -457,8 +439,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # Re-import under the package name so pickled references (BoundsScaledExtractor in the saved
-    # policy_kwargs) point at ``benchmarks.train``, not at ``__main__``.
+    # Re-import under the package name so that nothing pickled refers to ``__main__``.
     from benchmarks.train import main as _main
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")

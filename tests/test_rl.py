@@ -3,9 +3,12 @@ learning-curve reading, and the shipped checkpoints under results/models."""
 
 from __future__ import annotations
 
+import base64
 import json
 import math
+import pickletools
 import re
+import zipfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -15,12 +18,12 @@ import torch
 from gymnasium import spaces
 
 import overtake_env  # noqa: F401  (registers the ids)
-from benchmarks import learning_curves, train
+from benchmarks import features_extractor, learning_curves, train
 from benchmarks.policies import RL_ALGORITHMS, find_checkpoints, load_rl_policy, load_sb3_model, train_command
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "results" / "models"
 CHECKPOINT_RE = re.compile(r"(?P<algo>ppo|sac|dqn)-(?P<env_id>.+)-seed(?P<seed>\d+)\.zip")
-CHECKPOINTS = sorted(p for p in MODELS_DIR.glob("*.zip") if CHECKPOINT_RE.fullmatch(p.name)) if MODELS_DIR.is_dir() else []
+CHECKPOINTS = sorted(p for p in MODELS_DIR.glob("*.zip") if CHECKPOINT_RE.fullmatch(p.name))  # [] without the folder
 NO_CHECKPOINT_REASON = (f"no SB3 checkpoint <algo>-<env_id>-seed<k>.zip under {MODELS_DIR} yet; "
                         f"train one with `{train_command('ppo', 'overtake-v0')}`")
 
@@ -35,7 +38,7 @@ def _one_thread():
 def test_bounds_scaled_extractor_maps_bounds_onto_unit_box():
     env = gym.make("overtake-v0")
     space = env.observation_space
-    ext = train.BoundsScaledExtractor(space)
+    ext = features_extractor.BoundsScaledExtractor(space)
     low, high = space.low.astype(np.float64), space.high.astype(np.float64)
     rng = np.random.default_rng(0)
     x = rng.uniform(low, high, size=(64, space.shape[0]))
@@ -53,9 +56,51 @@ def test_bounds_scaled_extractor_maps_bounds_onto_unit_box():
 
 def test_bounds_scaled_extractor_rejects_unbounded_or_non_box_spaces():
     with pytest.raises(ValueError, match="finite bounds"):
-        train.BoundsScaledExtractor(spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32))
+        features_extractor.BoundsScaledExtractor(spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32))
     with pytest.raises(TypeError, match="1-D Box"):
-        train.BoundsScaledExtractor(spaces.Discrete(3))
+        features_extractor.BoundsScaledExtractor(spaces.Discrete(3))
+
+
+def _pickled_extractor_path(zip_path: Path) -> tuple[str, str]:
+    """(module, class name) that an SB3 checkpoint's pickled policy_kwargs import the extractor from."""
+    with zipfile.ZipFile(zip_path) as z:
+        serialized = json.loads(z.read("data"))["policy_kwargs"][":serialized:"]
+    strings: list[str] = []
+    for op, arg, _ in pickletools.genops(base64.b64decode(serialized)):
+        if isinstance(arg, str):
+            strings.append(arg)
+        if op.name == "STACK_GLOBAL" and strings[-1] == "BoundsScaledExtractor":
+            return strings[-2], strings[-1]
+    raise AssertionError(f"{zip_path.name}: no BoundsScaledExtractor global in the pickled policy_kwargs")
+
+
+def _extractor_classes(model) -> set[type]:
+    """Classes of the feature extractors inside an SB3 model's policy."""
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    return {type(m) for m in model.policy.modules() if isinstance(m, BaseFeaturesExtractor)}
+
+
+def test_extractor_has_one_class_at_the_stable_and_the_old_import_path():
+    assert train.BoundsScaledExtractor is features_extractor.BoundsScaledExtractor
+    assert features_extractor.BoundsScaledExtractor.__module__ == "benchmarks.features_extractor"
+
+
+def test_new_checkpoints_pickle_the_stable_extractor_path(tmp_path):
+    env = gym.make("overtake-v0", config=train.env_config_for("ppo"))
+    train.build_model("ppo", env, seed=0).save(str(tmp_path / "m.zip"))
+    env.close()
+    assert _pickled_extractor_path(tmp_path / "m.zip") == ("benchmarks.features_extractor", "BoundsScaledExtractor")
+
+
+@pytest.mark.skipif(not CHECKPOINTS, reason=NO_CHECKPOINT_REASON)
+def test_shipped_checkpoints_pickle_a_path_that_gives_the_stable_extractor():
+    """The shipped checkpoints were saved before the extractor moved: they name ``benchmarks.train``,
+    which must keep re-exporting the class (each one's loaded class is checked further down)."""
+    paths = {_pickled_extractor_path(p) for p in CHECKPOINTS}
+    assert paths <= {("benchmarks.train", "BoundsScaledExtractor"),
+                     ("benchmarks.features_extractor", "BoundsScaledExtractor")}
+    assert ("benchmarks.train", "BoundsScaledExtractor") in paths, "no shipped checkpoint needs the re-export any more"
 
 
 # --------------------------------------------------------------------------- seeds and configs
@@ -85,7 +130,8 @@ def test_train_command_matches_train_cli_and_shipped_budgets():
         meta = json.loads(path.with_suffix(".json").read_text())
         command = train_command(m["algo"], m["env_id"], int(m["seed"])).split()
         steps = int(command[command.index("--steps") + 1])
-        assert steps <= meta["steps"] < steps + 2048, f"{path.name}: trained {meta['steps']} steps, command says {steps}"
+        assert steps <= meta["steps"] < steps + 2048, \
+            f"{path.name}: trained {meta['steps']} steps, command says {steps}"
     with pytest.raises(ValueError, match="train_seed"):
         train_command("ppo", "overtake-v0", -1)
 
@@ -153,7 +199,8 @@ def test_env_config_matches_the_harness_registry():
 # --------------------------------------------------------------------------- training smoke tests
 
 def test_ppo_smoke_train_save_reload_predict(tmp_path):
-    """End to end, a few thousand steps: train() -> checkpoint + metadata + Monitor logs -> the harness loader predicts."""
+    """End to end, a few thousand steps: train() -> checkpoint + metadata + Monitor logs -> the harness
+    loader predicts."""
     meta = train.train("ppo", "overtake-v0", steps=4096, seed=0, n_envs=2, out=tmp_path, eval_episodes=2,
                        vec="dummy", print_every=10**9)
     zip_path = tmp_path / "ppo-overtake-v0-seed0.zip"
@@ -211,7 +258,7 @@ def test_off_policy_smoke_train_save_reload_predict(algo, tmp_path):
 
 def _write_monitor(path: Path, rows: list[tuple[float, int, float, bool]]) -> None:
     lines = ['#{"t_start": 0.0, "env_id": "overtake_env:overtake-v0"}', "r,l,t,is_success,crashed,offroad"]
-    lines += [f"{r},{l},{t},{s},False,False" for r, l, t, s in rows]
+    lines += [f"{r},{length},{t},{s},False,False" for r, length, t, s in rows]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -261,6 +308,7 @@ def test_checkpoint_loads_and_predicts_valid_actions(path):
     assert find_checkpoints(algo, env_id, path.parent)[int(m["seed"])] == path
     policy = load_rl_policy(algo, env_id, meta["env_config"], directory=path.parent, train_seed=int(m["seed"]))
     assert policy.path == path
+    assert _extractor_classes(policy.model) == {features_extractor.BoundsScaledExtractor}
     env = gym.make(env_id, config=meta["env_config"])
     assert policy.model.observation_space == env.observation_space
     assert policy.model.action_space == env.action_space
@@ -286,7 +334,8 @@ def test_evaluation_table_reads_the_checkpoint_metadata(tmp_path):
     (tmp_path / "ppo-overtake-v0-seed2.json").write_text(json.dumps(meta))
     (tmp_path / "notes.json").write_text("{}")  # not a checkpoint's metadata: ignored
     table = evaluation_table(tmp_path)
-    assert table.splitlines()[2] == "| ppo | overtake-v0 | 2 | 1000 | 1.5 | 0.50 | 0.25 |" and len(table.splitlines()) == 3
+    assert table.splitlines()[2] == "| ppo | overtake-v0 | 2 | 1000 | 1.5 | 0.50 | 0.25 |"
+    assert len(table.splitlines()) == 3
 
 
 def test_plateau_check_compares_the_last_stretch_with_the_one_before():
@@ -310,7 +359,10 @@ def test_plateau_check_compares_the_last_stretch_with_the_one_before():
     # success stuck at 0 while the reward still climbs (1.0 before, 1.2 in the last stretch): not flat
     climbing = learning_curves.RunCurve("sac", "overtake-twoway-v0", 0, steps, rising * 0.4 + 0.8, np.zeros(100))
     table = learning_curves.plateau_table([up, flat, flat2, down, climbing]).splitlines()
-    assert table[2] == "| dqn | overtake-v0 | 0 | 1k | 1.00 | 0.50 | +0.50 | +0.00 | no (success rising) | +0.50 | 0/1 |"
+    assert table[2] == ("| dqn | overtake-v0 | 0 | 1k | 1.00 | 0.50 | +0.50 | +0.00 | no (success rising) "
+                        "| +0.50 | 0/1 |")
     assert table[3] == "| ppo | overtake-v0 | 0,1 | 1k | 0.51 | 0.51 | +0.00 | +0.00 | yes | +0.00 +0.00 | 2/2 |"
-    assert table[4] == "| sac | overtake-twoway-v0 | 0 | 1k | 0.00 | 0.00 | +0.00 | +0.20 | no (reward rising) | +0.00 | 0/1 |"
-    assert table[5] == "| sac | overtake-v0 | 0 | 1k | 0.00 | 0.50 | -0.50 | +0.00 | no (success falling) | -0.50 | 0/1 |"
+    assert table[4] == ("| sac | overtake-twoway-v0 | 0 | 1k | 0.00 | 0.00 | +0.00 | +0.20 | no (reward rising) "
+                        "| +0.00 | 0/1 |")
+    assert table[5] == ("| sac | overtake-v0 | 0 | 1k | 0.00 | 0.50 | -0.50 | +0.00 | no (success falling) "
+                        "| -0.50 | 0/1 |")

@@ -26,6 +26,6 @@ overtake-v0:
   # same info keys as benchmarks.train (MONITOR_KEYWORDS).
   monitor_kwargs: "dict(info_keywords=('is_success', 'crashed', 'offroad'))"
   # As benchmarks.train.build_model: the extractor maps the bounded observation onto [-1, 1]
-  # by its Box bounds.
+  # by its Box bounds (benchmarks.features_extractor: the import path checkpoints pickle).
   policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), log_std_init=-1.0,
-    features_extractor_class=__import__('benchmarks.train', fromlist=['BoundsScaledExtractor']).BoundsScaledExtractor)"
+    features_extractor_class=__import__('benchmarks.features_extractor', fromlist=['BoundsScaledExtractor']).BoundsScaledExtractor)"
