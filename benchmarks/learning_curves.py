@@ -3,8 +3,8 @@
 Run::
 
     python -m benchmarks.learning_curves [--logs results/models/logs] [--out results/models/learning_curves.png]
-    python -m benchmarks.learning_curves --table   # the checkpoints' evaluation table (README)
-    python -m benchmarks.learning_curves --plateau # has each curve flattened? (README)
+    python -m benchmarks.learning_curves --table   # the checkpoints' evaluation table (docs/rl.md)
+    python -m benchmarks.learning_curves --plateau # has each curve flattened? (docs/rl.md)
 
 Reads ``<logs>/<algo>-<env_id>-seed<k>/*.monitor.csv`` (written by :mod:`benchmarks.train`),
 orders each run's episodes by their end time across the training envs, and plots the rolling
@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import argparse
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -47,8 +47,8 @@ PLATEAU_REWARD_TOLERANCE = 0.1
 """Largest change of the mean episode reward (seed mean; a success earns ~2, a crash -2) that
 still counts as flattened."""
 
-__all__ = ["PLATEAU_FRACTION", "PLATEAU_REWARD_TOLERANCE", "PLATEAU_TOLERANCE", "RunCurve", "evaluation_table", "load_run", "load_runs",
-           "plateau_change", "plateau_table", "plot_learning_curves", "rolling_mean", "main"]
+__all__ = ["PLATEAU_FRACTION", "PLATEAU_REWARD_TOLERANCE", "PLATEAU_TOLERANCE", "RunCurve", "evaluation_table",
+           "load_run", "load_runs", "plateau_change", "plateau_table", "plot_learning_curves", "rolling_mean", "main"]
 
 
 @dataclass(frozen=True)
@@ -220,8 +220,9 @@ def evaluation_table(models: Path) -> str:
             continue
         meta = json.loads(meta_path.read_text())
         ev = meta.get("eval", {})
-        rows.append((meta["algo"], meta["env_id"], int(meta["seed"]), int(meta["steps"]), float(meta["wall_time_s"]) / 60.0,
-                     float(ev.get("success_rate", float("nan"))), float(ev.get("collision_rate", float("nan")))))
+        rows.append((meta["algo"], meta["env_id"], int(meta["seed"]), int(meta["steps"]),
+                     float(meta["wall_time_s"]) / 60.0, float(ev.get("success_rate", float("nan"))),
+                     float(ev.get("collision_rate", float("nan")))))
     lines = ["| algo | env | seed | steps | wall [min] | success | collision |", "|---|---|---|---|---|---|---|"]
     lines += [f"| {a} | {e} | {k} | {n} | {w:.1f} | {sr:.2f} | {cr:.2f} |" for a, e, k, n, w, sr, cr in sorted(rows)]
     return "\n".join(lines)
@@ -230,12 +231,14 @@ def evaluation_table(models: Path) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.learning_curves", description=__doc__.split("\n")[0])
-    parser.add_argument("--logs", type=Path, default=DEFAULT_LOGS, help="Monitor log folder (default results/models/logs)")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="PNG path (default results/models/learning_curves.png)")
+    parser.add_argument("--logs", type=Path, default=DEFAULT_LOGS,
+                        help="Monitor log folder (default results/models/logs)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help="PNG path (default results/models/learning_curves.png)")
     parser.add_argument("--window", type=int, default=100, help="rolling window in episodes (default 100)")
     parser.add_argument("--dpi", type=int, default=120, help="figure DPI (default 120)")
     parser.add_argument("--table", action="store_true",
-                        help="print the evaluation table of the checkpoints' metadata (the README's RL table) and exit")
+                        help="print the evaluation table of the checkpoints' metadata (docs/rl.md) and exit")
     parser.add_argument("--plateau", action="store_true",
                         help=f"print the plateau check (training success and reward, last {PLATEAU_FRACTION:.0%}% of "
                              f"the budget vs the {PLATEAU_FRACTION:.0%}% before, tolerances {PLATEAU_TOLERANCE} and "

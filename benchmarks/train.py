@@ -91,7 +91,7 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # deterministic success on overtake-v0, 0.98 / 1.00 / 0.93 on slowdown, 0.83 / 0.89 / 0.94 on
     # dense, 0.98 / 0.96 / 0.96 on twoway, but no training curve had flattened (the exploring policy
     # settled only as the lr reached 0). The lr now falls from 2e-4 to a floor of 2e-5 over the
-    # first half of the budget and stays there (retrained 2026-12-15; README, RL section, has the
+    # first half of the budget and stays there (retrained 2026-12-15; docs/rl.md has the
     # results and the plateau check). On overtake-v0 the exploring (eps 0.02) training policy of
     # every seed falls from 0.8-0.96 to ~0.4 training success after ~150k steps (time-outs: stuck in
     # the passing lane behind slower traffic, past the front vehicle; a 200k lr-1e-4 checkpoint

@@ -1,7 +1,7 @@
 # RL Baselines3 Zoo hyperparameters for PPO on the overtaking envs: the settings of
 # benchmarks/train.py (HYPERPARAMETERS["ppo"], DEFAULT_N_ENVS["ppo"], env_config_for("ppo")),
 # checked against them by tests/test_rl_zoo_config.py. Used by `./run.sh zoo train --algo ppo ...`
-# (passed as --conf-file). n_timesteps is the budget of the README's PPO rows (300k; SB3 ends
+# (passed as --conf-file). n_timesteps is the budget of the shipped PPO checkpoints (docs/rl.md) (300k; SB3 ends
 # on a full 2048-step rollout, so 301056 steps are run); override it with -n.
 overtake-v0:
   env_kwargs:
