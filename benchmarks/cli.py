@@ -5,16 +5,24 @@ Subcommands::
     overtake-bench list
         registered policies, their kind, action config and whether they can run here
     overtake-bench leaderboard [--policies a,b] [--envs x,y] [--episodes N] [--seed S]
-                               [--train-seeds 0,1,2] [--workers W] [--backend {local,ray}]
-                               [--out results/] [--fresh]
-        every available policy x every env id x N evaluation seeds (an RL policy: x every
-        training seed's checkpoint present, pooled into one row) -> OUT/leaderboard.csv
-        (per episode, the resumable cache), OUT/leaderboard.md (mean and 95 % CI per metric,
-        per-training-seed breakdown), OUT/leaderboard.png (success vs comfort)
+                               [--split {tuning,test}] [--train-seeds 0,1,2] [--workers W]
+                               [--backend {local,ray}] [--out DIR] [--fresh]
+                               [--reference results/leaderboard.csv] [--update-reference]
+        every available policy x every env id x N evaluation seeds of the split (an RL policy: x
+        every training seed's checkpoint present, pooled into one row) -> OUT/leaderboard.csv
+        (per episode, the resumable cache), OUT/leaderboard.md (score ranking, mean and 95 % CI
+        per metric, per-training-seed breakdown), OUT/leaderboard.png (score per env). OUT is a
+        new runs/leaderboard/<UTC timestamp>/ (untracked) unless --out names one (resumed). Then
+        every row is compared with the committed reference (non-timing columns); the exit status
+        is 0 iff it reproduced. --update-reference (default suite only) also writes the
+        reference's folder (results/): the only way the command writes there.
     overtake-bench ci [--policies a,b] [--thresholds benchmarks/ci_thresholds.json]
                       [--min-success X] [--max-collision Y] [--episodes N] [--envs x,y]
         a small fixed suite; exit status 1 if a policy's success rate is below its minimum or its
         collision rate above its maximum (command-line thresholds override the JSON file)
+
+Configuration errors (an unknown policy or env id, an --env-config the env refuses) are usage
+errors: exit status 2 with one line naming the key and the allowed values, before any episode runs.
 """
 
 from __future__ import annotations
@@ -27,12 +35,18 @@ import shlex
 import signal
 import sys
 import threading
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 DEFAULT_EPISODES = 100
 """Episodes per (policy, env) of the default leaderboard suite (measured: see leaderboard.md)."""
 DEFAULT_THRESHOLDS = Path(__file__).with_name("ci_thresholds.json")
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_REFERENCE = REPO_ROOT / "results" / "leaderboard.csv"
+"""The committed reference results of the default suite."""
+RUNS_DIR = Path("runs") / "leaderboard"
+"""Where a leaderboard run goes without --out: runs/leaderboard/<UTC timestamp>/ (gitignored)."""
 
 
 def _csv_list(text: str) -> list[str]:
@@ -86,6 +100,38 @@ def _env_config(text: str) -> dict:
     return value
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _check_env_config(parser: argparse.ArgumentParser, policies: Sequence[str], envs: Sequence[str],
+                      env_config: dict | None) -> None:
+    """Build every env with ``env_config`` plus each policy's action config, as the workers will, so
+    overtake_env's own validation rejects a bad key here (a usage error) instead of in a worker."""
+    if env_config is None:
+        return
+    import gymnasium as gym
+
+    import overtake_env  # noqa: F401  (registers the ids)
+    from benchmarks.policies import policy_env_config
+
+    seen: set[str] = set()
+    for policy in policies:
+        try:
+            config = policy_env_config(policy, env_config)
+        except (ValueError, TypeError) as exc:
+            parser.error(f"--env-config: {_one_line(exc)}")
+        for env_id in envs:
+            text = f"{env_id} {json.dumps(config, sort_keys=True, default=str)}"
+            if text in seen:
+                continue
+            seen.add(text)
+            try:
+                gym.make(env_id, config=config).close()
+            except (ValueError, TypeError) as exc:
+                parser.error(f"--env-config on {env_id}: {_one_line(exc)}")
+
+
 def _check_names(parser: argparse.ArgumentParser, policies: Sequence[str], envs: Sequence[str]) -> None:
     import overtake_env
     from benchmarks.policies import list_policies
@@ -99,14 +145,19 @@ def _check_names(parser: argparse.ArgumentParser, policies: Sequence[str], envs:
             parser.error(f"unknown env id {e!r}; expected one of {', '.join(overtake_env.ENV_IDS)}")
 
 
-def _add_suite_arguments(p: argparse.ArgumentParser, episodes: int | None, seed: int | None) -> None:
+def _add_suite_arguments(p: argparse.ArgumentParser, episodes: int | None, seed: int | None,
+                         split: str | None) -> None:
     p.add_argument("--policies", type=_csv_list, default=None,
                    help="comma-separated policy names (default: every registered one that can run here)")
     p.add_argument("--envs", type=_csv_list, default=None, help="comma-separated env ids (default: all)")
     p.add_argument("--episodes", type=_positive_int, default=episodes,
                    help=f"episodes per (policy, env) (default: {episodes})")
     p.add_argument("--seed", type=_non_negative_int, default=seed,
-                   help=f"offset of the evaluation seeds: episodes use seeds 10000 + SEED + i (default: {seed})")
+                   help="offset of the evaluation seeds: episodes use seeds BASE + SEED + i, BASE = 10000 (tuning) "
+                        f"or 30000 (test) (default: {seed})")
+    p.add_argument("--split", choices=("tuning", "test"), default=split,
+                   help="evaluation seeds: 'tuning' (tune rules and hyperparameters here) or 'test' (report "
+                        f"results here) (default: {split or 'the thresholds file, else test'})")
     p.add_argument("--train-seeds", type=_seed_list, default=None,
                    help="comma-separated training seeds of the RL checkpoints to evaluate, each on the same "
                         "episodes and pooled into one row (default: every seed present)")
@@ -132,11 +183,16 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (_, _, help_text) in DELEGATED.items():  # listed in --help; parsed by their own module
         sub.add_parser(name, help=help_text, add_help=False)
     sub.add_parser("list", help="list registered policies and whether they can run here")
-    lb = sub.add_parser("leaderboard", help="run the leaderboard suite and write csv, md and png")
-    _add_suite_arguments(lb, DEFAULT_EPISODES, 0)
-    lb.add_argument("--out", type=Path, default=Path("results"), help="output folder (default: results/)")
+    lb = sub.add_parser("leaderboard", help="run the leaderboard suite, write csv, md and png, check the reference")
+    _add_suite_arguments(lb, DEFAULT_EPISODES, 0, "test")
+    lb.add_argument("--out", type=Path, default=None,
+                    help=f"output folder, resumed if it has a leaderboard.csv (default: a new {RUNS_DIR}/<UTC time>/)")
+    lb.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE,
+                    help="reference per-episode CSV to compare with (default: the committed results/leaderboard.csv)")
+    lb.add_argument("--update-reference", action="store_true",
+                    help="also write csv, md and png into the reference's folder (the default suite only)")
     ci = sub.add_parser("ci", help="small fixed suite; non-zero exit if thresholds are violated")
-    _add_suite_arguments(ci, None, None)
+    _add_suite_arguments(ci, None, None, None)
     ci.add_argument("--thresholds", type=Path, default=DEFAULT_THRESHOLDS,
                     help=f"JSON thresholds file (default: {DEFAULT_THRESHOLDS.name} beside this module)")
     ci.add_argument("--min-success", type=_rate, default=None, help="minimum success rate for every policy")
@@ -148,9 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
 # --------------------------------------------------------------------------- subcommands
 
 def _cmd_list() -> int:
-    from benchmarks.policies import get_policy_spec, list_policies, policy_availability, policy_train_seeds
-
     import overtake_env
+    from benchmarks.policies import get_policy_spec, list_policies, policy_availability, policy_train_seeds
 
     env0 = next(iter(overtake_env.ENV_IDS))
     print(f"{'policy':<16} {'kind':<9} {'action':<38} status / description")
@@ -166,26 +221,85 @@ def _cmd_list() -> int:
     return 0
 
 
-def _cmd_leaderboard(args: argparse.Namespace, argv: Sequence[str]) -> int:
+def _non_default_suite(args: argparse.Namespace) -> list[str]:
+    """The options of a leaderboard command that change the default suite."""
+    changed = [name for name, value in (("--policies", args.policies), ("--envs", args.envs),
+                                        ("--train-seeds", args.train_seeds), ("--env-config", args.env_config))
+               if value is not None]
+    if args.episodes != DEFAULT_EPISODES:
+        changed.append("--episodes")
+    if args.seed != 0:
+        changed.append("--seed")
+    if args.split != "test":
+        changed.append("--split")
+    return changed
+
+
+def _run_dir() -> Path:
+    """A new run folder runs/leaderboard/<UTC timestamp>/ (a suffix if two runs start in one second)."""
+    from datetime import datetime, timezone
+
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    for k in range(1000):
+        out = RUNS_DIR / (stamp if k == 0 else f"{stamp}-{k}")
+        try:
+            out.mkdir(parents=True)
+            return out
+        except FileExistsError:
+            continue
+    raise RuntimeError(f"could not create a run folder under {RUNS_DIR}")
+
+
+def _check_reference(result: Any, reference: Path) -> bool:
+    """Print how the run compares with the reference CSV; True iff it reproduced."""
+    from benchmarks.leaderboard import compare_with_reference, comparison_report
+    from benchmarks.results_io import read_rows
+
+    try:
+        ref_rows = read_rows(reference)
+    except ValueError as exc:
+        print(f"[overtake-bench] cannot read the reference: {exc}")
+        return False
+    comparison = compare_with_reference(result.rows, ref_rows)
+    for line in comparison_report(comparison, result.rows, ref_rows, str(reference)):
+        print(f"[overtake-bench] {line}")
+    return comparison.reproduced
+
+
+def _cmd_leaderboard(args: argparse.Namespace, argv: Sequence[str], parser: argparse.ArgumentParser) -> int:
     import overtake_env
     from benchmarks.leaderboard import write_report
     from benchmarks.policies import list_policies
+    from benchmarks.results_io import write_rows_atomic
     from benchmarks.runner import run_suite
 
     envs = args.envs or list(overtake_env.ENV_IDS)
     policies = args.policies or list_policies()
-    out: Path = args.out
+    if args.update_reference and _non_default_suite(args):
+        parser.error(f"--update-reference writes the committed reference, which is the default suite; "
+                     f"drop {', '.join(_non_default_suite(args))}")
+    _check_env_config(parser, policies, envs, args.env_config)
+    out: Path = args.out if args.out is not None else _run_dir()
     csv_path = out / "leaderboard.csv"
+    print(f"[overtake-bench] leaderboard run -> {out}/", file=sys.stderr)
     result = run_suite(policies, envs, args.episodes, args.seed, args.env_config, csv_path, args.backend,
-                       args.workers, progress=not args.no_progress, fresh=args.fresh, train_seeds=args.train_seeds)
+                       args.workers, progress=not args.no_progress, fresh=args.fresh, train_seeds=args.train_seeds,
+                       split=args.split)
     if not result.rows:
         print("[overtake-bench] no policy could run; nothing written", file=sys.stderr)
         return 1
     command = "overtake-bench " + shlex.join(["leaderboard", *argv])
-    paths = write_report(result.rows, out, command, result.skipped)
+    paths = write_report(result.rows, out, command, result.skipped, computed=result.computed, cached=result.cached)
     print(f"[overtake-bench] {result.computed} episodes run, {result.cached} from cache; wrote {csv_path}, "
           + ", ".join(str(p) for p in paths.values()))
-    return 0
+    if args.update_reference:
+        folder = args.reference.parent
+        write_rows_atomic(args.reference, result.rows)
+        written = write_report(result.rows, folder, command, result.skipped, stem=args.reference.stem,
+                               computed=result.computed, cached=result.cached)
+        print(f"[overtake-bench] reference updated: {args.reference}, " + ", ".join(str(p) for p in written.values()))
+        return 0
+    return 0 if _check_reference(result, args.reference) else 1
 
 
 def load_thresholds(path: Path) -> dict[str, Any]:
@@ -200,14 +314,17 @@ def load_thresholds(path: Path) -> dict[str, Any]:
         raise ValueError(f"thresholds file {path} must be an object with a 'policies' object")
     for name, entry in data.get("policies", {}).items():
         if not isinstance(entry, dict) or set(entry) - {"min_success", "max_collision", "note"}:
-            raise ValueError(f"{path}: policies.{name} must be an object with keys min_success / max_collision (/ note)")
+            raise ValueError(f"{path}: policies.{name} must be an object with keys min_success / max_collision "
+                             "(/ note)")
         for key in ("min_success", "max_collision"):
             v = entry.get(key)
             if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1):
                 raise ValueError(f"{path}: policies.{name}.{key} must be null or a rate in [0, 1], got {v!r}")
     suite = data.get("suite", {})
-    if not isinstance(suite, dict) or set(suite) - {"episodes", "seed", "envs"}:
-        raise ValueError(f"{path}: 'suite' must be an object with keys episodes / seed / envs")
+    if not isinstance(suite, dict) or set(suite) - {"episodes", "seed", "envs", "split"}:
+        raise ValueError(f"{path}: 'suite' must be an object with keys episodes / seed / split / envs")
+    if suite.get("split", "test") not in ("tuning", "test"):
+        raise ValueError(f"{path}: suite.split must be 'tuning' or 'test', got {suite['split']!r}")
     return data
 
 
@@ -230,9 +347,11 @@ def _cmd_ci(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argu
     _check_names(parser, policies, envs)
     episodes = args.episodes or int(suite.get("episodes", 5))
     seed = args.seed if args.seed is not None else int(suite.get("seed", 0))
+    split = args.split or suite.get("split", "test")
+    _check_env_config(parser, policies, envs, args.env_config)
     csv_path = args.out / "ci.csv" if args.out else None
     result = run_suite(policies, envs, episodes, seed, args.env_config, csv_path, args.backend, args.workers,
-                       progress=not args.no_progress, fresh=args.fresh, train_seeds=args.train_seeds)
+                       progress=not args.no_progress, fresh=args.fresh, train_seeds=args.train_seeds, split=split)
     failed = False
     for (policy, env_id), reason in result.skipped.items():
         print(f"FAIL {policy} on {env_id}: unavailable: {reason}")
@@ -244,7 +363,8 @@ def _cmd_ci(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argu
         for env_id in [*envs, "all"]:
             e = (pooled if env_id == "all" else per_env).get((policy, env_id))
             if e is not None:
-                print(f"{policy:<16} {env_id:<22} {e['episodes'].n:>4} {e['success'].format():>22} {e['collision'].format():>22}")
+                print(f"{policy:<16} {env_id:<22} {e['episodes'].n:>4} {e['success'].format():>22} "
+                      f"{e['collision'].format():>22}")
     for policy in policies:
         e = pooled.get((policy, "all"))
         if e is None:
@@ -263,19 +383,22 @@ def _cmd_ci(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argu
         if limits.get("max_collision") is not None:
             ok = collision <= limits["max_collision"]
             checks.append(ok)
-            print(f"{'ok  ' if ok else 'FAIL'} {policy}: collision rate {collision:.3f} (max {limits['max_collision']})")
+            print(f"{'ok  ' if ok else 'FAIL'} {policy}: collision rate {collision:.3f} "
+                  f"(max {limits['max_collision']})")
         if not checks:
             print(f"note {policy}: no threshold set (success {success:.3f}, collision {collision:.3f})")
         failed |= not all(checks)
     if args.out and result.rows:
-        write_report(result.rows, args.out, "overtake-bench " + shlex.join(["ci", *argv]), result.skipped, stem="ci")
+        write_report(result.rows, args.out, "overtake-bench " + shlex.join(["ci", *argv]), result.skipped, stem="ci",
+                     computed=result.computed, cached=result.cached)
     print("ci: FAILED" if failed else "ci: passed")
     return 1 if failed else 0
 
 
 DELEGATED = {
     "reproduce": ("benchmarks.figures", "main", "paper Figures 1, 7-10 and episode videos -> results/figures/"),
-    "table1": ("benchmarks.table1", "main", "Table I: SVM-reduced search vs heuristic perturbation -> results/table1.*"),
+    "table1": ("benchmarks.table1", "main",
+               "Table I: SVM-reduced search vs heuristic perturbation -> results/table1.*"),
     "train": ("benchmarks.train", "main", "train an SB3 agent -> results/models/<algo>-<env>-seed<k>.zip"),
     "learning-curves": ("benchmarks.learning_curves", "main", "plot the SB3 learning curves"),
     "svm-dataset": ("benchmarks.svm_dataset", "main_generate", "generate the selector's labelled data set"),
@@ -333,7 +456,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 import overtake_env
 
                 _check_names(parser, args.policies or [], args.envs or list(overtake_env.ENV_IDS))
-                return _cmd_leaderboard(args, rest)
+                return _cmd_leaderboard(args, rest, parser)
             return _cmd_ci(args, rest, parser)
     except KeyboardInterrupt as exc:
         saved = " (finished episodes are in the CSV under --out; rerun the same command to resume)" \

@@ -27,17 +27,18 @@ missing checkpoint.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
+
+from benchmarks.code_hash import distribution_versions, files_fingerprint, imported_files, third_party_distributions
 
 ACTION_CONTINUOUS = {"action": {"type": "continuous", "normalized": False}}
 """The env's default physical box [acceleration m/s^2, steering rad]."""
@@ -59,12 +60,9 @@ TRAIN_COMMAND = "python -m benchmarks.train --algo {algo} --env {env_id} --steps
 """How to produce a missing RL checkpoint (quoted in error messages; see :func:`train_command`)."""
 MIN_TRAIN_SEEDS = 3
 """Training seeds an RL leaderboard row should pool (issue 5); the report flags rows with fewer."""
-COMMON_SOURCES = ("overtake_env", "benchmarks/runner.py", "benchmarks/policies.py")
-"""Repository paths every policy's rows depend on (the env, the metrics, this registry): part of
-every :func:`policy_code_hash`."""
-COMMON_DISTRIBUTIONS = ("highway-env", "gymnasium", "numpy", "scipy", "osqp", "qpsolvers", "scikit-learn",
-                        "stable-baselines3", "torch")
-"""Installed packages whose versions are part of every :func:`policy_code_hash`."""
+HARNESS_MODULES = ("overtake_env", "benchmarks.runner")
+"""Modules every policy's rows depend on (the env, the runner and what it imports: metrics,
+backends, file IO, this registry): their import closure is part of every :func:`policy_code_hash`."""
 
 __all__ = [
     "ACTION_CONTINUOUS",
@@ -80,6 +78,7 @@ __all__ = [
     "find_checkpoint",
     "find_checkpoints",
     "get_policy_spec",
+    "imported_sources",
     "list_policies",
     "load_sb3_model",
     "make_policy",
@@ -105,8 +104,9 @@ class PolicySpec:
     (``baseline``, ``planner`` or ``rl``), a one-line description, an availability check,
     for trained policies the training seeds present per env (the factory then also takes a
     ``train_seed`` keyword), and ``sources``: (env_id, train_seed) -> the files the policy's
-    behaviour depends on beyond :data:`COMMON_SOURCES` (code, model files, checkpoints), hashed
-    into :func:`policy_code_hash` so cached leaderboard rows are recomputed when they change."""
+    behaviour depends on beyond :data:`HARNESS_MODULES` (its code, as :func:`imported_sources`
+    derives it from the imports, model files, checkpoints), hashed into :func:`policy_code_hash`
+    so cached leaderboard rows are recomputed when they change."""
 
     name: str
     factory: Callable[..., Any]
@@ -222,50 +222,25 @@ def policy_availability(name: str, env_id: str) -> str | None:
 
 # --------------------------------------------------------------------------- code fingerprints
 
-def distribution_versions(names: Iterable[str]) -> dict[str, str]:
-    """Installed version of each distribution (``"not installed"`` where absent)."""
-    versions = {}
-    for dist in names:
-        try:
-            versions[dist] = importlib_metadata.version(dist)
-        except importlib_metadata.PackageNotFoundError:
-            versions[dist] = "not installed"
-    return versions
+def imported_sources(*modules: str) -> Callable[[str, int | None], list[Path]]:
+    """A ``sources`` callable for :func:`register_policy`: the files of ``modules`` and of every
+    module of this distribution they import, with their packages' data files
+    (:func:`benchmarks.code_hash.imported_files`), for any env and training seed."""
+    def sources(env_id: str, train_seed: int | None) -> list[Path]:
+        return imported_files(modules)
 
-
-def _files_below(path: Path) -> list[Path]:
-    if path.is_dir():
-        return sorted(p for p in path.rglob("*") if p.is_file() and p.suffix != ".pyc"
-                      and not any(part == "__pycache__" or part.startswith(".") for part in p.relative_to(path).parts))
-    return [path]
-
-
-def files_fingerprint(paths: Iterable[str | Path], extra: dict[str, str] | None = None,
-                      root: Path = REPO_ROOT) -> str:
-    """12-hex-digit SHA-1 over the names and bytes of the files in ``paths``, in sorted order, plus
-    the ``extra`` key/value pairs. A folder stands for every file below it except ``__pycache__``,
-    ``*.pyc`` and hidden ones; a name is taken relative to ``root`` where the file is below it,
-    else the bare file name (so a models folder can move); a missing path hashes as missing, so
-    adding it changes the result."""
-    digest = hashlib.sha1()
-    files = sorted({f for p in paths for f in _files_below(Path(root) / p)})
-    for f in files:
-        name = f.relative_to(root).as_posix() if f.is_relative_to(root) else f.name
-        digest.update(name.encode() + b"\0")
-        digest.update(f.read_bytes() if f.is_file() else b"<missing>")
-        digest.update(b"\0")
-    for key, value in sorted((extra or {}).items()):
-        digest.update(f"{key}={value}\0".encode())
-    return digest.hexdigest()[:12]
+    return sources
 
 
 def policy_code_hash(name: str, env_id: str, train_seed: int | None = None) -> str:
-    """Fingerprint of what the rows of ``name`` on ``env_id`` (and training seed) depend on:
-    :data:`COMMON_SOURCES`, the policy's own ``sources`` and the :data:`COMMON_DISTRIBUTIONS`
-    versions. The leaderboard cache reuses a row only while this is unchanged."""
+    """Fingerprint of what the rows of ``name`` on ``env_id`` (and training seed) depend on: the
+    files :data:`HARNESS_MODULES` import, the policy's own ``sources`` and the versions of the
+    installed distributions those Python files import (with their requirements). The leaderboard
+    cache reuses a row only while this is unchanged."""
     spec = get_policy_spec(name)
     own = list(spec.sources(env_id, train_seed)) if spec.sources is not None else []
-    return files_fingerprint([*COMMON_SOURCES, *own], extra=distribution_versions(COMMON_DISTRIBUTIONS))
+    files = sorted({*imported_files(HARNESS_MODULES), *(Path(REPO_ROOT, p) for p in own)})
+    return files_fingerprint(files, extra=distribution_versions(third_party_distributions(files)))
 
 
 # --------------------------------------------------------------------------- helpers
@@ -295,13 +270,9 @@ def _baseline_factory(cls_name: str) -> Callable[[str, dict], Any]:
     return factory
 
 
-def _baseline_sources(env_id: str, train_seed: int | None) -> list[str]:
-    return ["benchmarks/baselines"]
-
-
-def _frenet_sources(env_id: str, train_seed: int | None) -> list[str]:
-    """The Frenet lattice also runs the paper planner's collision ellipse (its k_sigma default too)."""
-    return ["benchmarks/baselines", "planners/policy.py", "planners/velocity_obstacle.py"]
+_baseline_sources = imported_sources("benchmarks.baselines")
+"""The baselines package and what it imports (the Frenet lattice runs the paper planner's ellipse)."""
+_frenet_sources = _baseline_sources
 
 
 register_policy("constant-speed", _baseline_factory("ConstantSpeedPolicy"), sources=_baseline_sources,
@@ -348,8 +319,8 @@ def _planner_factory(cls_name: str) -> Callable[[str, dict], Any]:
     return factory
 
 
-def _planner_sources(env_id: str, train_seed: int | None) -> list[str]:
-    return ["planners"]  # the code and planners/data (the SVM selector)
+_planner_sources = imported_sources("planners")
+"""The planners package, what it imports and planners/data (the SVM selector)."""
 
 
 register_policy("heuristic", _planner_factory("HeuristicPerturbationPlanner"), kind="planner",
@@ -362,7 +333,8 @@ register_policy("paper", _planner_factory("PaperPlanner"), kind="planner",
 
 # --------------------------------------------------------------------------- SB3 agents
 
-RL_ALGORITHMS = {"ppo": ("PPO", ACTION_NORMALIZED), "sac": ("SAC", ACTION_NORMALIZED), "dqn": ("DQN", ACTION_DISCRETE_META)}
+RL_ALGORITHMS = {"ppo": ("PPO", ACTION_NORMALIZED), "sac": ("SAC", ACTION_NORMALIZED),
+                 "dqn": ("DQN", ACTION_DISCRETE_META)}
 """Registry name -> (stable-baselines3 class, action config it was trained with)."""
 
 
@@ -532,14 +504,15 @@ def _rl_sources(algo: str) -> Callable[[str, int | None], list[Path | str]]:
         except PolicyUnavailable:
             return []  # nothing to run: the hash of the common sources only
         # The policy network runs benchmarks.features_extractor; the shipped checkpoints import it
-        # through benchmarks.train (the path they pickled), so both are hashed.
-        return [path, _vecnormalize_path(path), "benchmarks/features_extractor.py", "benchmarks/train.py"]
+        # through benchmarks.train (the path they pickled): both modules' import closures are hashed.
+        return [path, _vecnormalize_path(path), *imported_files(("benchmarks.features_extractor", "benchmarks.train"))]
 
     return sources
 
 
 for _algo, (_cls, _action) in RL_ALGORITHMS.items():
     register_policy(_algo, _rl_factory(_algo), kind="rl", action_config=_action,
-                    description=f"stable-baselines3 {_cls} checkpoints, one agent per training seed ({_action['action']})",
+                    description=f"stable-baselines3 {_cls} checkpoints, one agent per training seed "
+                                f"({_action['action']})",
                     availability=_rl_availability(_algo), train_seeds=_rl_train_seeds(_algo),
                     sources=_rl_sources(_algo))

@@ -1,34 +1,24 @@
 """Episode runner of the benchmark harness: one episode -> one row of metrics; suites of
-episodes on a local process pool or on Ray, cached in a per-episode CSV.
+episodes on an execution backend (:mod:`benchmarks.backends`), cached in a per-episode CSV
+(:mod:`benchmarks.results_io`). The metrics are :mod:`benchmarks.metrics`' (nuPlan's definitions).
 
-Seeds. Evaluation episodes use ``EVAL_SEED_BASE + seed + i`` (i = 0 .. episodes-1, ``seed`` >= 0),
-i.e. seeds >= 10_000; training scripts must draw their env seeds below ``TRAINING_SEED_LIMIT``
-(10_000), so no evaluation scenario is ever seen in training. Episodes are deterministic
-(the env draws from its seeded ``np_random``, the policies are deterministic), so every
-backend gives the same rows for the same seeds.
+Seeds. Evaluation episodes use ``SPLITS[split] + seed + i`` (i = 0 .. episodes-1, ``seed`` >= 0,
+``seed + episodes`` <= :data:`SPLIT_SIZE`): the ``tuning`` split (seeds 10_000-19_999) is where
+rules and hyperparameters are tuned, the ``test`` split (30_000-39_999, the default of the
+leaderboard, Table I and CI) is only evaluated on; 20_000-29_999 are retired (an earlier session
+looked at them). Training scripts draw their env seeds below ``TRAINING_SEED_LIMIT`` (10_000), so
+no evaluation scenario is ever seen in training. Episodes are deterministic (the env draws from
+its seeded ``np_random``, the policies are deterministic), so every backend gives the same rows
+for the same seeds.
 
-Metrics of one episode (a row; SI units, column names carry the unit):
-
-* ``success`` (info ``is_success`` at the end), ``collision`` (``crashed``), ``offroad``,
-  ``outcome`` (success / collision / offroad / timeout),
-* ``time_to_complete_s`` (the episode time at success, NaN otherwise), ``mean_speed_mps``,
-  ``progress_m`` (advance along the road), ``min_ttc_s`` (min of info ``min_ttc``; inf if no
-  vehicle ever closed in), ``max_abs_lat_acc_mps2``, ``max_abs_jerk_mps3``,
-* comfort against nuPlan's bounds (:data:`COMFORT_BOUNDS`: longitudinal acceleration in
-  [-4.05, 2.40] m/s^2, |lateral acceleration| <= 4.89 m/s^2, |yaw rate| <= 0.95 rad/s,
-  |longitudinal jerk| <= 4.13 m/s^3), evaluated per control step on the env's finite
-  differences (no smoothing, so stricter than nuPlan's filtered signals):
-  ``comfort_fraction`` (steps within all bounds) and ``comfortable`` (all steps within),
-* ``planning_time_median_s``, ``planning_time_p99_s``: wall time of ``policy.predict``
-  measured by the runner around every call,
-* ``fallbacks``: ``policy.last_info["fallbacks"]`` after the last step (the planners count
-  per episode, reset by ``reset()``); NaN if the policy reports none,
-* ``steps``, ``return``, ``wall_time_s`` and ``cpu_time_s`` (the whole episode, env included;
-  CPU time of the worker process, robust to a loaded machine), ``policy``,
-  ``env_id``, ``seed``, ``train_seed`` (the training seed of a trained policy's checkpoint; empty
-  for the others), ``config_hash`` (of the effective env config, see :func:`config_hash`),
-  ``version`` (overtake-env's). Only the :data:`TIMING_FIELDS` differ between two runs of the
-  same episode.
+A row: the key (``policy``, ``env_id``, ``seed``, ``train_seed`` (the training seed of a trained
+policy's checkpoint; empty for the others), ``config_hash`` (of the effective env config, see
+:func:`config_hash`)), the metrics of :func:`benchmarks.metrics.episode_metrics`, ``wall_time_s``
+and ``cpu_time_s`` (the whole episode, env included; CPU time of the worker process),
+``version`` (overtake-env's) and ``code_hash``. Planning times are the wall time of
+``policy.predict`` measured around every call; ``fallbacks`` is ``policy.last_info["fallbacks"]``
+after the last step (NaN if the policy reports none). Only the :data:`TIMING_FIELDS` differ
+between two runs of the same episode.
 
 Training seeds. A trained policy (``benchmarks.policies.policy_train_seeds`` is not None, the SB3
 agents) has one checkpoint per training seed; a suite runs every training seed present (or the
@@ -36,10 +26,10 @@ ones asked for) on the same evaluation seeds, one row per (policy, env, seed, tr
 
 Cache. The per-episode CSV is the cache: rows whose (policy, env_id, seed, train_seed,
 config_hash) are already there are not recomputed while their ``code_hash`` (the fingerprint of
-the env, runner and policy code, model files and package versions,
-:func:`benchmarks.policies.policy_code_hash`) equals the current one; a row computed by other
-code is recomputed. Episodes run one task each and their rows stream back as they finish; the
-file is rewritten through a temp file + ``os.replace`` at most every
+the code the policy, env and harness import, model files and package versions,
+:func:`benchmarks.policies.policy_code_hash`) equals the current one and they have every column;
+other rows are recomputed. Episodes run one task each and their rows stream back as they finish;
+the file is rewritten through a temp file + ``os.replace`` at most every
 :data:`CHECKPOINT_INTERVAL_S` seconds and once more when the suite ends, also when it is
 interrupted (Ctrl-C, SIGTERM through the CLI, a failed episode), so the CSV is never half
 written and a resumed run recomputes no finished episode (after a hard kill, at most the last
@@ -49,81 +39,82 @@ interval's).
 from __future__ import annotations
 
 import contextlib
-import csv
+import functools
 import hashlib
 import json
 import math
-import multiprocessing as mp
-import os
-import secrets
-import signal
-import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from benchmarks.policies import (check_train_seed, get_policy_spec, list_policies, make_policy, policy_availability,
-                                 policy_code_hash, policy_env_config, policy_train_seeds)
+from benchmarks.backends import BACKENDS, local_backend, ray_backend, ray_init_kwargs
+from benchmarks.metrics import COMFORT_BOUNDS, episode_metrics
+from benchmarks.policies import (
+    check_train_seed,
+    get_policy_spec,
+    list_policies,
+    make_policy,
+    policy_availability,
+    policy_code_hash,
+    policy_env_config,
+    policy_train_seeds,
+)
+from benchmarks.results_io import (
+    KEY_FIELDS,
+    ROW_FIELDS,
+    TIMING_FIELDS,
+    image_format,
+    read_rows,
+    row_is_complete,
+    write_atomic,
+    write_rows_atomic,
+)
 
-RAY_WAIT_BATCH = 64
-"""Most finished Ray tasks the backend collects per ``ray.wait``."""
 CHECKPOINT_INTERVAL_S = 5.0
 """At most this often [s] the suite rewrites the per-episode CSV while episodes finish."""
-EVAL_SEED_BASE = 10_000
-"""First evaluation seed; evaluation seeds are EVAL_SEED_BASE + seed + i."""
+SPLITS = {"tuning": 10_000, "test": 30_000}
+"""Evaluation split -> its first seed. Tune on ``tuning``; report ``test``."""
+SPLIT_SIZE = 10_000
+"""Seeds per split: a split's seeds are SPLITS[split] .. SPLITS[split] + SPLIT_SIZE - 1."""
+RETIRED_SEEDS = range(20_000, 30_000)
+"""Seeds an earlier session looked at while tuning: in no split."""
+DEFAULT_SPLIT = "test"
+"""The split of the leaderboard, Table I and CI."""
+EVAL_SEED_BASE = min(SPLITS.values())
+"""Lowest evaluation seed (every evaluation seed is >= this)."""
 TRAINING_SEED_LIMIT = 10_000
 """Training must use env seeds < this (disjoint from every evaluation seed)."""
 
-COMFORT_BOUNDS = {
-    "lon_acc_min": -4.05,  # [m/s^2]
-    "lon_acc_max": 2.40,  # [m/s^2]
-    "lat_acc_abs": 4.89,  # [m/s^2]
-    "yaw_rate_abs": 0.95,  # [rad/s]
-    "lon_jerk_abs": 4.13,  # [m/s^3]
-}
-"""nuPlan's ego comfort bounds (``ego_is_comfortable``)."""
-
-ROW_FIELDS = [
-    "policy", "env_id", "seed", "train_seed", "config_hash", "outcome",
-    "success", "collision", "offroad", "comfortable",
-    "time_to_complete_s", "mean_speed_mps", "progress_m", "min_ttc_s",
-    "max_abs_lat_acc_mps2", "max_abs_jerk_mps3", "comfort_fraction",
-    "planning_time_median_s", "planning_time_p99_s", "fallbacks",
-    "steps", "return", "wall_time_s", "cpu_time_s", "version", "code_hash",
-]
-"""Column order of the per-episode CSV."""
-KEY_FIELDS = ("policy", "env_id", "seed", "train_seed", "config_hash")
-"""The columns that identify an episode (the cache key, see :func:`row_key`)."""
-TIMING_FIELDS = ("planning_time_median_s", "planning_time_p99_s", "wall_time_s", "cpu_time_s")
-"""Wall-clock columns: the only ones that differ between two runs of the same episode."""
-BOOL_FIELDS = ("success", "collision", "offroad", "comfortable")
-INT_FIELDS = ("seed", "steps")
-OPTIONAL_INT_FIELDS = ("train_seed",)
-"""Integer columns that are empty (None) where they do not apply."""
-LEGACY_OPTIONAL_FIELDS = ("train_seed", "code_hash")
-"""Columns a CSV written before they existed may lack (read as None; a row without a code_hash is
-recomputed on resume)."""
-STR_FIELDS = ("policy", "env_id", "config_hash", "outcome", "version", "code_hash")
-
 __all__ = [
+    "BACKENDS",
     "COMFORT_BOUNDS",
+    "DEFAULT_SPLIT",
     "EVAL_SEED_BASE",
     "EpisodeTask",
+    "KEY_FIELDS",
     "ROW_FIELDS",
+    "SPLITS",
+    "SuiteResult",
+    "TIMING_FIELDS",
     "TRAINING_SEED_LIMIT",
+    "check_split",
     "config_hash",
     "episode_metrics",
     "evaluation_seeds",
     "image_format",
+    "ray_init_kwargs",
     "read_rows",
     "row_key",
     "run_episode",
     "run_episodes",
     "run_suite",
+    "run_task",
+    "split_of_seed",
     "suite_train_seeds",
     "write_atomic",
     "write_rows_atomic",
@@ -132,12 +123,26 @@ __all__ = [
 
 # --------------------------------------------------------------------------- seeds and keys
 
-def evaluation_seeds(episodes: int, seed: int = 0) -> list[int]:
-    """The fixed evaluation seeds EVAL_SEED_BASE + seed + i, i < episodes (disjoint from training)."""
+def check_split(split: Any) -> str:
+    """``split`` if it names one of :data:`SPLITS`, else a ValueError naming the allowed ones."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
+    return split
+
+
+def evaluation_seeds(episodes: int, seed: int = 0, split: str = DEFAULT_SPLIT) -> list[int]:
+    """The fixed evaluation seeds SPLITS[split] + seed + i, i < episodes (disjoint from training)."""
     for name, value, low in (("episodes", episodes, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    return [EVAL_SEED_BASE + int(seed) + i for i in range(int(episodes))]
+    if int(seed) + int(episodes) > SPLIT_SIZE:
+        raise ValueError(f"seed + episodes must be <= {SPLIT_SIZE} (the size of a split), got {seed} + {episodes}")
+    return [SPLITS[check_split(split)] + int(seed) + i for i in range(int(episodes))]
+
+
+def split_of_seed(seed: int) -> str | None:
+    """The split an evaluation seed belongs to (None: a training, retired or out-of-range seed)."""
+    return next((name for name, base in SPLITS.items() if base <= seed < base + SPLIT_SIZE), None)
 
 
 def config_hash(env_config: dict | None) -> str:
@@ -189,7 +194,7 @@ class EpisodeTask:
         return policy_code_hash(self.policy, self.env_id, self.train_seed)
 
 
-# --------------------------------------------------------------------------- metrics
+# --------------------------------------------------------------------------- one episode
 
 def _version() -> str:
     try:
@@ -200,46 +205,14 @@ def _version() -> str:
         return "unknown"
 
 
-def episode_metrics(infos: Sequence[dict], rewards: Sequence[float], planning_times: Sequence[float],
-                    fallbacks: float = math.nan) -> dict[str, Any]:
-    """Metrics of one episode from its per-step infos, rewards and predict() wall times."""
-    if not infos:
-        raise ValueError("an episode needs at least one step")
-    if not (len(infos) == len(rewards) == len(planning_times)):
-        raise ValueError(f"infos ({len(infos)}), rewards ({len(rewards)}) and planning_times "
-                         f"({len(planning_times)}) must have one entry per step")
-    b = COMFORT_BOUNDS
-    acc = np.array([i["acceleration"] for i in infos], dtype=float)
-    lat = np.array([i["lateral_acceleration"] for i in infos], dtype=float)
-    yaw = np.array([i["yaw_rate"] for i in infos], dtype=float)
-    jerk = np.array([i["jerk"] for i in infos], dtype=float)
-    within = ((acc >= b["lon_acc_min"]) & (acc <= b["lon_acc_max"]) & (np.abs(lat) <= b["lat_acc_abs"])
-              & (np.abs(yaw) <= b["yaw_rate_abs"]) & (np.abs(jerk) <= b["lon_jerk_abs"]))
-    last = infos[-1]
-    success = bool(last["is_success"])
-    collision = any(bool(i["crashed"]) for i in infos)
-    offroad = bool(last["offroad"])
-    outcome = "collision" if collision else "offroad" if offroad else "success" if success else "timeout"
-    times = np.asarray(planning_times, dtype=float)
-    return {
-        "outcome": outcome,
-        "success": success,
-        "collision": collision,
-        "offroad": offroad,
-        "comfortable": bool(within.all()),
-        "time_to_complete_s": float(last["time"]) if success else math.nan,
-        "mean_speed_mps": float(np.mean([i["speed"] for i in infos])),
-        "progress_m": float(last["progress"]),
-        "min_ttc_s": float(min(float(i["min_ttc"]) for i in infos)),
-        "max_abs_lat_acc_mps2": float(np.max(np.abs(lat))),
-        "max_abs_jerk_mps3": float(np.max(np.abs(jerk))),
-        "comfort_fraction": float(np.mean(within)),
-        "planning_time_median_s": float(np.median(times)),
-        "planning_time_p99_s": float(np.percentile(times, 99)),
-        "fallbacks": float(fallbacks),
-        "steps": len(infos),
-        "return": float(np.sum(rewards)),
-    }
+def _scenario_reference(env: Any) -> tuple[float | None, float | None]:
+    """(reference speed, speed limit of the ego's lane) of the scenario just reset [m/s], from the
+    env's public config and road (None where the env has none)."""
+    base = env.unwrapped
+    reference = base.config.get("reference_speed") if isinstance(getattr(base, "config", None), dict) else None
+    lane = getattr(getattr(base, "vehicle", None), "lane", None)
+    limit = getattr(lane, "speed_limit", None)
+    return (None if reference is None else float(reference)), (None if limit is None else float(limit))
 
 
 def _make_env(env_id: str, env_config: dict) -> Any:
@@ -253,7 +226,8 @@ def _make_env(env_id: str, env_config: dict) -> Any:
 def _play(env: Any, policy: Any, seed: int) -> dict[str, Any]:
     """Run one episode of ``policy`` on ``env`` from ``reset(seed=seed)``; return its metrics."""
     wall_start, cpu_start = time.perf_counter(), time.process_time()
-    obs, _ = env.reset(seed=int(seed))
+    obs, reset_info = env.reset(seed=int(seed))
+    reference_speed, speed_limit = _scenario_reference(env)
     if hasattr(policy, "reset"):
         policy.reset()
     infos, rewards, planning_times = [], [], []
@@ -272,12 +246,13 @@ def _play(env: Any, policy: Any, seed: int) -> dict[str, Any]:
     fallbacks = math.nan
     if isinstance(last_info, dict) and last_info.get("fallbacks") is not None:
         fallbacks = float(last_info["fallbacks"])
-    return {**episode_metrics(infos, rewards, planning_times, fallbacks), "wall_time_s": time.perf_counter() - wall_start,
-            "cpu_time_s": time.process_time() - cpu_start}
+    metrics = episode_metrics(infos, rewards, planning_times, fallbacks, initial_info=reset_info,
+                              reference_speed=reference_speed, speed_limit=speed_limit)
+    return {**metrics, "wall_time_s": time.perf_counter() - wall_start, "cpu_time_s": time.process_time() - cpu_start}
 
 
 def _row(task: EpisodeTask, metrics: dict[str, Any], code_hash: str) -> dict[str, Any]:
-    row = {**dict(zip(KEY_FIELDS, task.key())), "version": _version(), "code_hash": code_hash, **metrics}
+    row = {**dict(zip(KEY_FIELDS, task.key(), strict=True)), "version": _version(), "code_hash": code_hash, **metrics}
     return {k: row[k] for k in ROW_FIELDS}
 
 
@@ -308,13 +283,8 @@ _WORKER_CACHE: OrderedDict[tuple[str, str, int | None, str], tuple[Any, Any, str
 """Per-process :meth:`EpisodeTask.group` -> (env, policy, code hash), least recently used first."""
 
 
-def _worker_init() -> None:
-    """Pool initializer: one thread per worker (the pool provides the parallelism)."""
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-
-
-def run_task(task: EpisodeTask, cache: OrderedDict | None = None, cache_size: int = WORKER_CACHE_SIZE) -> dict[str, Any]:
+def run_task(task: EpisodeTask, cache: OrderedDict | None = None,
+             cache_size: int = WORKER_CACHE_SIZE) -> dict[str, Any]:
     """Run one episode in this process and return its row, reusing the env and policy of its
     (policy, env, training seed, config) group from ``cache`` (default: this worker process's
     cache; the least recently used group beyond ``cache_size`` is closed and dropped)."""
@@ -352,57 +322,6 @@ def _ordered_by_group(tasks: Sequence[EpisodeTask]) -> list[EpisodeTask]:
     return [t for group in groups.values() for t in group]
 
 
-def ray_init_kwargs(workers: int, environ: Mapping[str, str] = os.environ) -> dict[str, Any]:
-    """Arguments of ``ray.init`` for the ``ray`` backend: join the running cluster that
-    ``RAY_ADDRESS`` names (``auto``, ``ray://host:10001``, ``host:6379``; its own CPUs set the
-    parallelism, and Ray refuses ``num_cpus`` there), else start a local Ray with ``workers`` CPUs
-    (also for ``RAY_ADDRESS=local``)."""
-    address = environ.get("RAY_ADDRESS", "").strip()
-    if address and address != "local":
-        return {"address": address, "log_to_driver": False}
-    return {"num_cpus": workers, "include_dashboard": False, "log_to_driver": False}
-
-
-def _ray_backend(tasks: list[EpisodeTask], workers: int) -> Iterable[dict[str, Any]]:
-    try:
-        import ray
-    except ImportError as exc:
-        raise RuntimeError("the 'ray' backend needs Ray: `pip install -e '.[ray]'` (or use --backend local)") from exc
-    if not ray.is_initialized():
-        in_main = threading.current_thread() is threading.main_thread()
-        sigterm = signal.getsignal(signal.SIGTERM) if in_main else None
-        ray.init(**ray_init_kwargs(workers))
-        if sigterm is not None:  # ray.init installs its own SIGTERM handler (sys.exit); keep the caller's
-            signal.signal(signal.SIGTERM, sigterm)  # (None: not in the main thread, or a handler set outside Python)
-    remote_task = ray.remote(num_cpus=1)(run_task)
-    pending = [remote_task.remote(task) for task in tasks]
-    try:
-        while pending:  # up to RAY_WAIT_BATCH results per wait: one wait per result is O(tasks^2)
-            done, pending = ray.wait(pending, num_returns=min(len(pending), RAY_WAIT_BATCH), timeout=1.0)
-            yield from ray.get(done)
-    finally:
-        for ref in pending:  # interrupted: do not leave the cluster busy with this suite
-            ray.cancel(ref)
-
-
-def _local_backend(tasks: list[EpisodeTask], workers: int) -> Iterable[dict[str, Any]]:
-    if workers <= 1:
-        cache: OrderedDict = OrderedDict()  # in-process: envs and policies live for this run only
-        try:
-            for task in tasks:
-                yield run_task(task, cache)
-        finally:
-            for env, *_ in cache.values():
-                env.close()
-        return
-    # spawn, not fork: a forked torch (SB3 agents) can deadlock, and fresh workers match ray's.
-    with mp.get_context("spawn").Pool(processes=workers, initializer=_worker_init) as pool:
-        yield from pool.imap_unordered(run_task, tasks)
-
-
-BACKENDS = ("local", "ray")
-
-
 def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: int = 1, progress: bool = True,
                  on_row: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Run episodes on a backend (``local``: a spawn process pool of ``workers``, serial for 1;
@@ -417,7 +336,12 @@ def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: 
     if not tasks:
         return []
     ordered = _ordered_by_group(tasks)
-    source = _ray_backend(ordered, int(workers)) if backend == "ray" else _local_backend(ordered, int(workers))
+    cache: OrderedDict = OrderedDict()  # in-process (serial) only: envs and policies live for this run
+    if backend == "ray":
+        source = ray_backend(run_task, ordered, int(workers))
+    else:
+        source = local_backend(functools.partial(run_task, cache=cache) if workers <= 1 else run_task, ordered,
+                               int(workers))
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -435,81 +359,12 @@ def run_episodes(tasks: Sequence[EpisodeTask], backend: str = "local", workers: 
     finally:
         if bar is not None:
             bar.close()
+        for env, *_ in cache.values():
+            env.close()
     return [by_key[t.key()] for t in tasks]
 
 
-# --------------------------------------------------------------------------- CSV cache
-
-def _parse(field_name: str, text: str) -> Any:
-    if field_name in STR_FIELDS:
-        return text
-    if field_name in BOOL_FIELDS:
-        if text not in ("True", "False"):
-            raise ValueError(f"column {field_name!r} must be True or False, got {text!r}")
-        return text == "True"
-    if field_name in INT_FIELDS:
-        return int(text)
-    if field_name in OPTIONAL_INT_FIELDS:
-        return int(text) if text != "" else None
-    return float(text) if text != "" else math.nan
-
-
-def read_rows(path: str | Path) -> list[dict[str, Any]]:
-    """Rows of a per-episode CSV written by :func:`write_rows_atomic` ([] if the file is absent);
-    a CSV from before a :data:`LEGACY_OPTIONAL_FIELDS` column existed reads it as None."""
-    path = Path(path)
-    if not path.is_file():
-        return []
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        columns = set(reader.fieldnames or [])
-        missing = set(ROW_FIELDS) - columns - set(LEGACY_OPTIONAL_FIELDS)
-        if missing:
-            raise ValueError(f"{path} is not a leaderboard CSV: missing columns {sorted(missing)}")
-        return [{k: _parse(k, r[k]) if k in columns else None for k in ROW_FIELDS} for r in reader]
-
-
-def write_atomic(path: str | Path, write: Callable[[IO], None], binary: bool = False) -> Path:
-    """Call ``write(fh)`` on a temp file in ``path``'s folder, then ``os.replace`` it onto ``path``:
-    readers see the old file or the whole new one, never a half-written one (the temp file is
-    removed if ``write`` fails). The file gets the permissions of the one it replaces, else those
-    of a plain ``open`` (0o666 minus the umask; ``tempfile.mkstemp`` would give 0o600)."""
-    path = Path(os.path.realpath(path))  # through a symlink: replace its target, keep the link
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = str(path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the kernel applies the umask
-    try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        try:
-            os.chmod(tmp, os.stat(path).st_mode & 0o7777)
-        except FileNotFoundError:
-            pass  # a new file: open's permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def image_format(path: str | Path) -> str:
-    """The matplotlib format a figure saved to ``path`` should have: its suffix (``png`` if none)."""
-    return Path(path).suffix.lstrip(".").lower() or "png"
-
-
-def write_rows_atomic(path: str | Path, rows: Sequence[dict[str, Any]]) -> None:
-    """Write rows as CSV through :func:`write_atomic` (never half-written)."""
-    def write(fh: IO) -> None:
-        writer = csv.DictWriter(fh, fieldnames=ROW_FIELDS, extrasaction="ignore", lineterminator="\n")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
-
-    write_atomic(path, write)
-
+# --------------------------------------------------------------------------- suites
 
 @dataclass
 class SuiteResult:
@@ -544,23 +399,10 @@ def suite_train_seeds(policy: str, env_id: str, train_seeds: Sequence[int] | Non
     return [t for t in present if wanted is None or t in wanted]
 
 
-def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, seed: int = 0,
-              env_config: dict | None = None, csv_path: str | Path | None = None, backend: str = "local",
-              workers: int = 1, progress: bool = True, fresh: bool = False,
-              log: Callable[[str], None] = print, train_seeds: Sequence[int] | None = None) -> SuiteResult:
-    """Run ``policies`` x ``env_ids`` x training seeds x evaluation seeds, resuming from ``csv_path``.
-
-    A trained policy runs every training seed whose checkpoint is present (only those in
-    ``train_seeds`` when given; others ignore ``train_seeds``), each on the same evaluation seeds.
-    Unavailable policies (:func:`benchmarks.policies.policy_availability`, or none of the asked
-    training seeds present) are skipped with a note through ``log``. Rows already in the CSV are
-    reused unless ``fresh`` or their ``code_hash`` differs from the current
-    :meth:`EpisodeTask.code_hash` (then recomputed); rows of other suites in the same CSV are kept,
-    except rows of a trained policy without a training seed (a CSV from before the
-    ``train_seed`` column: which checkpoint they came from is unknown), which are dropped.
-    """
-    seeds = evaluation_seeds(episodes, seed)
-    wanted = _check_train_seeds(train_seeds)
+def _suite_tasks(policies: Sequence[str], env_ids: Sequence[str], seeds: Sequence[int], env_config: dict | None,
+                 wanted: list[int] | None, log: Callable[[str], None]
+                 ) -> tuple[list[EpisodeTask], dict[tuple[str, str], str]]:
+    """The episodes of a suite and the (policy, env) pairs skipped with the reason (logged)."""
     skipped: dict[tuple[str, str], str] = {}
     tasks = []
     for name in policies:
@@ -582,6 +424,28 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
         if missing:
             log(f"[overtake-bench] skipping {name} on {', '.join(missing)}: {skipped[(name, missing[0])]}"
                 + (" (and likewise for the others)" if len(missing) > 1 else ""))
+    return tasks, skipped
+
+
+def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, seed: int = 0,
+              env_config: dict | None = None, csv_path: str | Path | None = None, backend: str = "local",
+              workers: int = 1, progress: bool = True, fresh: bool = False,
+              log: Callable[[str], None] = print, train_seeds: Sequence[int] | None = None,
+              split: str = DEFAULT_SPLIT) -> SuiteResult:
+    """Run ``policies`` x ``env_ids`` x training seeds x evaluation seeds of ``split``, resuming from
+    ``csv_path``.
+
+    A trained policy runs every training seed whose checkpoint is present (only those in
+    ``train_seeds`` when given; others ignore ``train_seeds``), each on the same evaluation seeds.
+    Unavailable policies (:func:`benchmarks.policies.policy_availability`, or none of the asked
+    training seeds present) are skipped with a note through ``log``. Rows already in the CSV are
+    reused unless ``fresh`` or their ``code_hash`` differs from the current
+    :meth:`EpisodeTask.code_hash` or they lack a column (then recomputed); rows of other suites in
+    the same CSV are kept, except rows of a trained policy without a training seed (a CSV from before the
+    ``train_seed`` column: which checkpoint they came from is unknown), which are dropped.
+    """
+    seeds = evaluation_seeds(episodes, seed, split)
+    tasks, skipped = _suite_tasks(policies, env_ids, seeds, env_config, _check_train_seeds(train_seeds), log)
     existing = [] if csv_path is None else read_rows(csv_path)
     known = set(list_policies())
     legacy = [r for r in existing if r["train_seed"] is None and r["policy"] in known
@@ -593,11 +457,12 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
     for row in legacy:
         del table[row_key(row)]
     current = {t.group(): t.code_hash() for t in {t.group(): t for t in tasks}.values()}
-    stale = [t for t in tasks if t.key() in table and table[t.key()]["code_hash"] != current[t.group()]]
+    stale = [t for t in tasks if t.key() in table and (table[t.key()]["code_hash"] != current[t.group()]
+                                                       or not row_is_complete(table[t.key()]))]
     if stale and not fresh:
         log(f"[overtake-bench] recomputing {len(stale)} cached episodes of "
             f"{', '.join(sorted({t.policy for t in stale}))}: computed by other code, model files or package "
-            f"versions (code_hash differs)")
+            f"versions (code_hash differs or columns are missing)")
     stale_keys = {t.key() for t in stale}
     todo = list(tasks) if fresh else [t for t in tasks if t.key() not in table or t.key() in stale_keys]
     cached = len(tasks) - len(todo)

@@ -7,7 +7,8 @@ Planners: ``HeuristicPerturbationPlanner`` with ``PrimitiveConfig(P, Q)`` = (4, 
 (6, 10), (8, 10), i.e. N = 21, 41, 61, 81 candidates counting lane keeping, and the SVM planner
 (:class:`planners.PaperPlanner`, N = 81 family, the predicted class of m searched,
 widened when nothing is feasible). Episode ``i`` is variant ``ENV_IDS[i % 4]`` with seed
-``EVAL_SEED_BASE + seed + i`` (>= 10 000: never a training scenario of the selector, whose data
+``SPLITS[split] + seed + i`` (:data:`benchmarks.runner.SPLITS`: the ``test`` split, 30 000+, by
+default; ``--split tuning`` for 10 000+; never a training scenario of the selector, whose data
 seeds are < 10 000). Each episode is run by every planner back to back in one process, in an
 order rotated per episode, so machine load affects all alike.
 
@@ -49,14 +50,15 @@ import math
 import multiprocessing as mp
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
+from benchmarks.runner import DEFAULT_SPLIT, SPLITS, check_split
 from benchmarks.svm_dataset import DEFAULT_DATA, ENV_IDS, SCORE_TOLERANCE
 
-EVAL_SEED_BASE = 10_000  # = benchmarks.runner.EVAL_SEED_BASE
 HEURISTIC_GRIDS = ((4, 5), (5, 8), (6, 10), (8, 10))
 """(P, Q) of the heuristic rows: N = P*Q + 1 = 21, 41, 61, 81."""
 PAPER_SAVED = {21: 51.41, 41: 55.67, 61: 66.65, 81: 71.81}
@@ -113,7 +115,8 @@ def make_planners(env: Any, model_path: str | None = None) -> list[tuple[str, in
         every = search == "paper"
         for p, q in HEURISTIC_GRIDS:
             config = PlannerConfig(primitives=PrimitiveConfig(P=p, Q=q), time_scale_all=every)
-            rows.append((f"heuristic-{p * q + 1}", p * q + 1, search, _timed(HeuristicPerturbationPlanner)(env, config=config)))
+            planner = _timed(HeuristicPerturbationPlanner)(env, config=config)
+            rows.append((f"heuristic-{p * q + 1}", p * q + 1, search, planner))
         svm = _timed(PaperPlanner)(env, config=PlannerConfig(time_scale_all=every), selector=selector)
         rows.append(("svm", svm.config.primitives.n_family, search, svm))
     return rows
@@ -167,9 +170,11 @@ def _episode_job(args: tuple[int, int, str, str | None, bool]) -> list[dict[str,
 
 
 def run_table(episodes: int, timing_episodes: int, seed: int = 0, workers: int = 1, model_path: str | None = None,
-              progress: bool = True) -> list[dict[str, Any]]:
-    """Per-(episode, planner, search) results of the Table I run; the first ``timing_episodes`` are timing episodes."""
-    jobs = [(i, EVAL_SEED_BASE + seed + i, ENV_IDS[i % len(ENV_IDS)], model_path, i < timing_episodes)
+              progress: bool = True, split: str = DEFAULT_SPLIT) -> list[dict[str, Any]]:
+    """Per-(episode, planner, search) results of the Table I run on the evaluation seeds of ``split``;
+    the first ``timing_episodes`` are timing episodes."""
+    base = SPLITS[check_split(split)]
+    jobs = [(i, base + seed + i, ENV_IDS[i % len(ENV_IDS)], model_path, i < timing_episodes)
             for i in range(episodes)]
     results: list[dict[str, Any]] = []
     start = time.perf_counter()
@@ -179,7 +184,8 @@ def run_table(episodes: int, timing_episodes: int, seed: int = 0, workers: int =
         for k, rows in enumerate(it):
             results.extend(rows)
             if progress and (k + 1) % 10 == 0:
-                print(f"[table1] {k + 1}/{episodes} episodes, {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
+                print(f"[table1] {k + 1}/{episodes} episodes, {time.perf_counter() - start:.0f} s", file=sys.stderr,
+                      flush=True)
     finally:
         if pool:
             pool.close()
@@ -198,7 +204,8 @@ def class_agreement(data: Path, model_path: str | None = None) -> dict[str, floa
     selector = SvmPrimitiveSelector.load(model_path)
     test = df[df["split"] == "test"]
     metrics = evaluate_selector(selector, test)
-    return {"rows": metrics["rows"], "scenarios": int(test["seed"].nunique()), "same_class": metrics["same_class_widened"],
+    return {"rows": metrics["rows"], "scenarios": int(test["seed"].nunique()),
+            "same_class": metrics["same_class_widened"],
             "equivalent": metrics["equivalence_widened"], "top1": metrics["top1"]}
 
 
@@ -232,9 +239,11 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         svm_timed = [r for r in by.get(("svm", search), []) if r["timing"]]
         ref = [(r["episode"], _outcome(r)) for r in rs if ("heuristic-81", search, r["episode"]) in outcome]
         other = "default" if search == "paper" else "paper"
-        both = [(_outcome(r), outcome[(name, other, r["episode"])]) for r in rs if (name, other, r["episode"]) in outcome]
+        both = [(_outcome(r), outcome[(name, other, r["episode"])]) for r in rs
+                if (name, other, r["episode"]) in outcome]
         replans = int(sum(r["replans"] for r in timed))
-        row = {"planner": name, "N": rs[0]["N"], "search_mode": search, "episodes": len(rs), "timing_episodes": len(timed),
+        row = {"planner": name, "N": rs[0]["N"], "search_mode": search, "episodes": len(rs),
+               "timing_episodes": len(timed),
                "replans": int(len(cycle)),
                "cycle_mean_ms": _ms(cycle), "cycle_p99_ms": _ms(cycle, 99),
                "search_mean_ms": _ms(search_t), "search_p99_ms": _ms(search_t, 99),
@@ -274,7 +283,8 @@ def _time_table(rows: list[dict[str, Any]], search: str) -> list[str]:
     for r in (r for r in rows if r["search_mode"] == search):
         lines.append(
             f"| {r['planner']} | {r['N']} | {r['replans']} | {_fmt(r['cycle_mean_ms'], '.2f')} | "
-            f"{_fmt(r['cycle_p99_ms'], '.2f')} | {_fmt(r['search_mean_ms'], '.2f')} | {r['time_scalings_per_replan']:.2f} | "
+            f"{_fmt(r['cycle_p99_ms'], '.2f')} | {_fmt(r['search_mean_ms'], '.2f')} | "
+            f"{r['time_scalings_per_replan']:.2f} | "
             f"{_fmt(r.get('saved_cycle_pct'), '.1f')} | {_fmt(r.get('saved_search_pct'), '.1f')} | "
             f"{_fmt(r.get('paper_saved_pct'), '.2f')} | {_fmt(r.get('paper_heuristic_s'), '.4f')} |")
     return lines
@@ -302,14 +312,16 @@ def write_outputs(rows: list[dict[str, Any]], results: list[dict[str, Any]], agr
         w = csv.DictWriter(fh, fieldnames=ep_keys, extrasaction="ignore")
         w.writeheader()
         for r in results:
-            w.writerow({**r, "cycle_mean_ms": f"{1e3 * np.mean(r['cycle']):.4f}", "search_mean_ms": f"{1e3 * np.mean(r['search']):.4f}"})
+            w.writerow({**r, "cycle_mean_ms": f"{1e3 * np.mean(r['cycle']):.4f}",
+                        "search_mean_ms": f"{1e3 * np.mean(r['search']):.4f}"})
     row = {(r["planner"], r["search_mode"]): r for r in rows}
     h81, svm = row[("heuristic-81", "default")], row[("svm", "default")]
     lines = [
         "# Table I: SVM-reduced search vs heuristic perturbation",
         "",
         f"Command: `{command}` (overtake-env {_version()}, {seconds:.0f} s wall). Held-out episodes: seeds "
-        f"{EVAL_SEED_BASE}+, variants cycled over {', '.join(ENV_IDS)}; every planner runs every episode of its "
+        f"{min(r['seed'] for r in results)}..{max(r['seed'] for r in results)} (the test split unless the command "
+        "says --split tuning), variants cycled over {', '.join(ENV_IDS)}; every planner runs every episode of its "
         f"set in one process (rotated order). Times: the first {timing_episodes} episodes; outcomes: all "
         f"{episodes} for heuristic-81 and SVM.",
         "",
@@ -329,16 +341,19 @@ def write_outputs(rows: list[dict[str, Any]], results: list[dict[str, Any]], agr
         "",
         f"## Closed-loop outcome ({h81['episodes']} held-out episodes, default search)",
         "",
-        "| planner | episodes | success | collision | same outcome as heuristic-81 | widenings / replan | fallbacks / replan |",
+        "| planner | episodes | success | collision | same outcome as heuristic-81 | widenings / replan "
+        "| fallbacks / replan |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in (h81, svm):
         lines.append(f"| {r['planner']} | {r['episodes']} | {r['success_rate']:.3f} | {r['collision_rate']:.3f} | "
-                     f"{r['same_outcome_as_h81']:.3f} | {r['widenings_per_replan']:.3f} | {r['fallbacks_per_replan']:.3f} |")
+                     f"{r['same_outcome_as_h81']:.3f} | {r['widenings_per_replan']:.3f} | "
+                     f"{r['fallbacks_per_replan']:.3f} |")
     gap = 100.0 * (svm["success_rate"] - h81["success_rate"])
+    same_other = [r["same_outcome_other_search"] for r in rows if not math.isnan(r["same_outcome_other_search"])]
     lines += ["", f"SVM minus heuristic-81 success: {gap:+.1f} points. Each planner's two searches gave the same "
-              f"outcome on {100 * min(r['same_outcome_other_search'] for r in rows if not math.isnan(r['same_outcome_other_search'])):.1f} % "
-              "of the timing episodes at least (the choice is the same by construction; the solver's round-off differs)."]
+              f"outcome on {100 * min(same_other):.1f} % of the timing episodes at least (the choice is the same "
+              "by construction; the solver's round-off differs)."]
     hp = row.get(("heuristic-81", "paper"))
     if hp is not None and "floor_search_mean_ms" in hp:
         floor = hp["floor_search_mean_ms"]
@@ -362,7 +377,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=200, help="closed-loop outcome episodes (heuristic-81 and SVM)")
     ap.add_argument("--timing-episodes", type=int, default=20,
                     help="the first K episodes also run every planner in both searches, for the times")
-    ap.add_argument("--seed", type=int, default=0, help="episode i uses env seed 10000 + seed + i")
+    ap.add_argument("--seed", type=int, default=0, help="episode i uses env seed BASE + seed + i (BASE: the split's)")
+    ap.add_argument("--split", choices=sorted(SPLITS), default=DEFAULT_SPLIT,
+                    help=f"evaluation seeds: tuning = {SPLITS['tuning']}+, test = {SPLITS['test']}+ "
+                         f"(default: {DEFAULT_SPLIT})")
     ap.add_argument("--workers", type=int, default=1, help="processes; each runs every planner on its episodes")
     ap.add_argument("--model", default=None, help="selector model (default: the shipped one)")
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA, help="selector data set for the class agreement")
@@ -374,7 +392,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise ValueError(f"--timing-episodes must be in [1, --episodes = {args.episodes}], got {args.timing_episodes}")
     command = "python -m benchmarks.table1 " + " ".join(sys.argv[1:] if argv is None else argv)
     start = time.perf_counter()
-    results = run_table(args.episodes, args.timing_episodes, args.seed, args.workers, args.model)
+    results = run_table(args.episodes, args.timing_episodes, args.seed, args.workers, args.model, split=args.split)
     rows = summarise(results)
     agreement = class_agreement(args.data, args.model)
     write_outputs(rows, results, agreement, args.out, command, time.perf_counter() - start, args.episodes,
