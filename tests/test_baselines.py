@@ -36,6 +36,19 @@ def _play_scenario(policy_name: str, env_id: str, scenario: dict, config: dict |
             return {**info, "any_crash": crashed}
 
 
+# --------------------------------------------------------------------------- package layout
+
+def test_package_reexports_each_policy_from_its_own_module() -> None:
+    from benchmarks.baselines import common, constant_speed, frenet, idm_mobil
+
+    modules = (common, constant_speed, frenet, idm_mobil)
+    for name in B.__all__:
+        assert [m for m in modules if getattr(m, name, None) is getattr(B, name)], name
+    assert B.ConstantSpeedPolicy.__module__ == "benchmarks.baselines.constant_speed"
+    assert B.IDMMobilPolicy.__module__ == "benchmarks.baselines.idm_mobil"
+    assert B.FrenetLatticePolicy.__module__ == "benchmarks.baselines.frenet"
+
+
 # --------------------------------------------------------------------------- full episodes
 
 @pytest.mark.parametrize("env_id", list(overtake_env.ENV_IDS))
