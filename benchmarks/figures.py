@@ -216,17 +216,13 @@ def _make_env(env_id: str, sigma: float | None, render: bool, duration: float | 
     return gym.make(env_id, config=config, render_mode="rgb_array" if render else None)
 
 
-def _crash_partner(env: Any) -> int | None:
-    """Index (in ``info["traffic"]``) of the traffic vehicle flagged crashed by highway-env."""
-    hit = [i for i, v in enumerate(env.unwrapped.road.vehicles[1:]) if v.crashed]
-    return hit[0] if hit else None
-
-
 class _Recorder:
     """Accumulates the per-step arrays of an :class:`EpisodeRecord`."""
 
     def __init__(self, info: dict) -> None:
-        self.t, self.ego, self.traffic = [0.0], [info["ego_state"].copy()], [info["traffic"].copy()]
+        from overtake_env.env import present_traffic
+
+        self.t, self.ego, self.traffic = [0.0], [info["ego_state"].copy()], [present_traffic(info)]
         self.acc: list[float] = []
         self.yaw: list[float] = []
         self.states: list[str] = []
@@ -243,7 +239,9 @@ class _Recorder:
         """Store the ground truth and the step signals after one env step."""
         self.t.append(float(info["time"]))
         self.ego.append(info["ego_state"].copy())
-        self.traffic.append(info["traffic"].copy())
+        from overtake_env.env import present_traffic
+
+        self.traffic.append(present_traffic(info))
         self.acc.append(float(info["acceleration"]))
         self.yaw.append(float(info["yaw_rate"]))
 
@@ -255,7 +253,7 @@ class _Recorder:
             traffic=np.array(self.traffic), acceleration=np.array(self.acc), yaw_rate=np.array(self.yaw),
             states=self.states, plans=self.plans, crashed=crashed,
             planned={k: np.array(v) for k, v in self.planned.items()}, success=bool(info["is_success"]),
-            collided_with=_crash_partner(env) if crashed else None, frames=frames,
+            collided_with=int(info["collided_with"]) if crashed and info["collided_with"] >= 0 else None, frames=frames,
         )
 
 

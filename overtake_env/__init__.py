@@ -9,11 +9,15 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
+from overtake_env.collisions import CollisionType, VehicleBox, at_fault_collision, classify_collision
 from overtake_env.env import (
     OvertakeDenseEnv,
+    OvertakeDenseReactiveEnv,
     OvertakeEnv,
+    OvertakeReactiveEnv,
     OvertakeSlowdownEnv,
     OvertakeTwoWayEnv,
+    present_traffic,
 )
 from overtake_env.features import DecodedObservation, FeatureLayout
 
@@ -24,6 +28,8 @@ ENV_IDS = {
     "overtake-slowdown-v0": "overtake_env.env:OvertakeSlowdownEnv",
     "overtake-dense-v0": "overtake_env.env:OvertakeDenseEnv",
     "overtake-twoway-v0": "overtake_env.env:OvertakeTwoWayEnv",
+    "overtake-reactive-v0": "overtake_env.env:OvertakeReactiveEnv",
+    "overtake-dense-reactive-v0": "overtake_env.env:OvertakeDenseReactiveEnv",
 }
 """Every registered id and its entry point."""
 
@@ -39,11 +45,18 @@ register_envs()
 
 __all__ = [
     "ENV_IDS",
+    "CollisionType",
     "DecodedObservation",
     "FeatureLayout",
     "OvertakeDenseEnv",
+    "OvertakeDenseReactiveEnv",
     "OvertakeEnv",
+    "OvertakeReactiveEnv",
     "OvertakeSlowdownEnv",
     "OvertakeTwoWayEnv",
+    "VehicleBox",
+    "at_fault_collision",
+    "classify_collision",
+    "present_traffic",
     "register_envs",
 ]

@@ -8,8 +8,9 @@ a bad value, so a typo in ``gym.make(id, config={...})`` never passes silently.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 OBSERVATION_TYPES = {"features": "features", "kinematics": "kinematics"}
 """Accepted ``config["observation"]["type"]`` values (case-insensitive) -> canonical name."""
@@ -72,6 +73,18 @@ def _anything(description: str) -> Rule:
     return Rule(lambda v: True, description)
 
 
+def _is_traffic_type(value: Any) -> bool:
+    from overtake_env.road import vehicle_class  # imports highway-env: only when a config is checked
+
+    if not isinstance(value, str):
+        return False
+    try:
+        vehicle_class(value)
+    except ValueError:
+        return False
+    return True
+
+
 ENV_RULES: dict[str, Rule] = {
     # The scene
     "scenario": _choice(SCENARIO_KINDS),
@@ -102,7 +115,7 @@ ENV_RULES: dict[str, Rule] = {
         lambda v: isinstance(v, (list, tuple))
         and len(v) >= 2
         and all(_number(0.0, 40.0).check(x) for x in v)
-        and all(a < b for a, b in zip(v, v[1:])),
+        and all(a < b for a, b in zip(v, v[1:], strict=False)),
         "a strictly increasing list of >= 2 speeds in [0, 40] m/s",
     ),
     # highway-env's own keys (rendering and engine), kept with their names
@@ -121,7 +134,12 @@ ENV_RULES: dict[str, Rule] = {
     "manual_control": _boolean(),
     "real_time_rendering": _boolean(),
     "neighbour_vehicles_connected_lanes": _boolean(),
-    "other_vehicles_type": _anything("a class path (unused: traffic drives at constant velocity)"),
+    "other_vehicles_type": Rule(
+        _is_traffic_type,
+        "'constant' (constant-velocity traffic) or the import path of a highway-env IDMVehicle subclass, "
+        "e.g. 'highway_env.vehicle.behavior.IDMVehicle' (IDM + MOBIL) or "
+        "'overtake_env.road.LaneKeepingIDMVehicle' (IDM, no lane changes)",
+    ),
 }
 
 FEATURES_RULES: dict[str, Rule] = {
@@ -130,6 +148,31 @@ FEATURES_RULES: dict[str, Rule] = {
     "max_distance": _number(10.0, 1000.0),
 }
 """Keys of ``config["observation"]`` for the default feature-vector observation."""
+KINEMATICS_FEATURES = ("presence", "x", "y", "vx", "vy", "heading", "cos_h", "sin_h", "cos_d", "sin_d",
+                       "long_off", "lat_off", "ang_off")
+"""Features highway-env's KinematicObservation can report (``Vehicle.to_dict``)."""
+KINEMATICS_RULES: dict[str, Rule] = {
+    "type": _anything("'kinematics'"),
+    "features": Rule(
+        lambda v: v is None
+        or (isinstance(v, (list, tuple)) and len(v) > 0 and all(f in KINEMATICS_FEATURES for f in v)),
+        f"None or a non-empty list of features among {list(KINEMATICS_FEATURES)}",
+    ),
+    "vehicles_count": _integer(1, 64),
+    "features_range": Rule(
+        lambda v: v is None
+        or (isinstance(v, dict) and all(k in KINEMATICS_FEATURES and _range(-1e6, 1e6).check(r) for k, r in v.items())),
+        "None or a dict feature -> [low, high]",
+    ),
+    "absolute": _boolean(),
+    "order": _choice(("sorted", "shuffled")),
+    "normalize": _boolean(),
+    "clip": _boolean(),
+    "see_behind": _boolean(),
+    "observe_intentions": _boolean(),
+    "include_obstacles": _boolean(),
+}
+"""Keys of ``config["observation"]`` for highway-env's Kinematics observation (its keyword arguments)."""
 
 
 def _fail(key: str, value: Any, allowed: str) -> None:
@@ -144,7 +187,12 @@ def normalize_observation(obs_cfg: Any) -> dict:
     if kind is None:
         _fail("observation.type", obs_cfg["type"], f"one of {sorted(OBSERVATION_TYPES)}")
     if kind == "kinematics":
-        # highway-env's KinematicObservation validates its own keyword arguments.
+        for key, value in obs_cfg.items():
+            rule = KINEMATICS_RULES.get(key)
+            if rule is None:
+                _fail(f"observation.{key}", value, f"a key among {sorted(KINEMATICS_RULES)}")
+            if not rule.check(value):
+                _fail(f"observation.{key}", value, rule.allowed)
         return {**obs_cfg, "type": "Kinematics"}
     out = {"type": "features", "observed_vehicles": 6, "max_distance": 150.0}
     for key, value in obs_cfg.items():
@@ -166,7 +214,8 @@ def normalize_action(action_cfg: Any) -> dict:
     extra = set(action_cfg) - {"type", "normalized"}
     if extra:
         key = sorted(extra)[0]
-        _fail(f"action.{key}", action_cfg[key], "only the keys 'type' and 'normalized' (set acceleration_range, steering_range, target_speeds at top level)")
+        _fail(f"action.{key}", action_cfg[key], "only the keys 'type' and 'normalized' "
+              "(set acceleration_range, steering_range, target_speeds at top level)")
     kind = ACTION_TYPES.get(str(action_cfg["type"]).lower())
     if kind is None:
         _fail("action.type", action_cfg["type"], "one of ['continuous', 'discrete_meta']")
@@ -190,7 +239,13 @@ def validate_config(config: dict) -> dict:
     out["observation"] = normalize_observation(config["observation"])
     out["action"] = normalize_action(config["action"])
     if out["policy_frequency"] > out["simulation_frequency"]:
-        _fail("policy_frequency", out["policy_frequency"], f"an integer <= simulation_frequency ({out['simulation_frequency']})")
+        _fail("policy_frequency", out["policy_frequency"],
+              f"an integer <= simulation_frequency ({out['simulation_frequency']})")
+    if out["scenario"] == "twoway" and out["other_vehicles_type"] != "constant":
+        _fail("other_vehicles_type", out["other_vehicles_type"],
+              "'constant' with scenario 'twoway' (reactive traffic follows the lanes' direction, "
+              "it cannot be oncoming)")
     if out["simulation_frequency"] % out["policy_frequency"]:
-        _fail("simulation_frequency", out["simulation_frequency"], f"a multiple of policy_frequency ({out['policy_frequency']})")
+        _fail("simulation_frequency", out["simulation_frequency"],
+              f"a multiple of policy_frequency ({out['policy_frequency']})")
     return out

@@ -13,13 +13,26 @@ from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.action import ActionType, DiscreteMetaAction
 from highway_env.envs.common.observation import ObservationType, observation_factory
 from highway_env.road.lane import StraightLane
-from highway_env.road.road import Road, RoadNetwork
+from highway_env.road.road import RoadNetwork
 from highway_env.vehicle.controller import MDPVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from overtake_env.collisions import VehicleBox, at_fault_collision, in_one_lane
 from overtake_env.config import validate_config
 from overtake_env.features import FeatureLayout
-from overtake_env.scenario import front_vehicle_index, generate_scenario, validate_scenario
+from overtake_env.road import (
+    CONSTANT,
+    EGO_COLOR,
+    FRONT_COLOR,
+    EgoRoad,
+    PaintedVehicle,
+    ReactiveRoad,
+    TrafficVehicle,
+    painted,
+    vehicle_box,
+    vehicle_class,
+)
+from overtake_env.scenario import MAX_VEHICLES, front_vehicle_index, generate_scenario, validate_scenario
 
 LANE_WIDTH = StraightLane.DEFAULT_WIDTH
 """Lane width [m]; lane ``i`` is centred at ``y = LANE_WIDTH * i``."""
@@ -29,38 +42,16 @@ NUPLAN_LAT_ACC = 4.89
 """|lateral acceleration| comfort bound used to normalise the comfort penalty [m/s^2] (nuPlan)."""
 
 
-EGO_COLOR = (50, 120, 255)
-"""Rendering colours as in the paper's figures: ego blue, front vehicle green, others red-ish."""
-FRONT_COLOR = (50, 200, 0)
-TRAFFIC_COLOR = (200, 200, 0)
-CRASH_COLOR = (255, 60, 60)
-
-
-class PaintedVehicle:
-    """Mixin: a fixed rendering colour (``paint``) that turns red once the vehicle has crashed."""
-
-    paint: tuple[int, int, int] = TRAFFIC_COLOR
-
-    @property
-    def color(self) -> tuple[int, int, int]:
-        return CRASH_COLOR if self.crashed else self.paint
-
-
-class TrafficVehicle(PaintedVehicle, Vehicle):
-    """A traffic vehicle that keeps its lane, heading and speed (the paper's constant velocity)."""
-
-    def step(self, dt: float) -> None:
-        """Move at constant velocity; the lane never changes, so no lane look-up is needed."""
-        self.position = self.position + self.velocity * dt
-        if self.road is not None and self.road.record_history:
-            self.history.appendleft(self.create_from(self))
-
-
 class EgoVehicle(PaintedVehicle, Vehicle):
     """highway-env's kinematic bicycle, with brakes that stop the car instead of reversing it."""
 
     MIN_SPEED = 0.0
     paint = EGO_COLOR
+
+    @property
+    def target_speed(self) -> float:
+        """The speed IDM/MOBIL traffic assumes the ego wants: its current speed (the policy's wish is unknown)."""
+        return self.speed
 
     def step(self, dt: float) -> None:
         """Integrate the bicycle model (``Vehicle.step``) and clamp the speed at 0."""
@@ -72,19 +63,6 @@ class EgoMDPVehicle(PaintedVehicle, MDPVehicle):
     """highway-env's MDPVehicle (DiscreteMetaAction ego), painted as the ego."""
 
     paint = EGO_COLOR
-
-
-class EgoRoad(Road):
-    """A road that checks collisions of the ego with every vehicle (O(n), highway-env's polygon
-    test); traffic keeps lanes and never collides with itself, so traffic pairs are skipped."""
-
-    def step(self, dt: float) -> None:
-        """Step every vehicle, then test ego-vs-traffic collisions."""
-        for vehicle in self.vehicles:
-            vehicle.step(dt)
-        ego = self.vehicles[0]
-        for other in self.vehicles[1:]:
-            ego.handle_collisions(other, dt)
 
 
 class PhysicalContinuousAction(ActionType):
@@ -161,6 +139,16 @@ class StepKinematics:
     progress: float = 0.0
 
 
+def _check_one_way(spec: dict) -> None:
+    """Reactive traffic drives the lanes' way: refuse a scenario with oncoming vehicles."""
+    for i, v in enumerate(spec["vehicles"]):
+        if v.get("oncoming", False):
+            raise ValueError(
+                f"scenario vehicles[{i}].oncoming = True is invalid with reactive traffic "
+                f"(config['other_vehicles_type'] != {CONSTANT!r}): IDM/MOBIL vehicles follow the lanes' direction"
+            )
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
@@ -170,9 +158,11 @@ class OvertakeEnv(AbstractEnv):
 
     ## Description
     The ego drives at 12-15 m/s behind a slow front vehicle (5-8 m/s) in its lane; traffic in the
-    adjacent lane may cut the passing window short. All traffic drives at constant velocity. The
-    task is to pass the front vehicle and return to its lane without colliding. Simulated on
-    highway-env (kinematic bicycle ego, polygon collision check), 10 Hz control by default.
+    adjacent lane may cut the passing window short. All traffic drives at constant velocity
+    (``other_vehicles_type="constant"``, the paper's assumption); ``overtake-reactive-v0`` is this
+    scene with IDM traffic. The task is to pass the front vehicle and return to its lane without
+    colliding. Simulated on highway-env (kinematic bicycle ego, polygon collision check), 10 Hz
+    control by default.
 
     ## Observation Space
     ``Box(5n+3,)`` float32, n = ``observation.observed_vehicles`` (6). Frame: x along the road,
@@ -190,7 +180,10 @@ class OvertakeEnv(AbstractEnv):
 
     D = ``observation.max_distance`` (150 m). Traffic positions and velocities carry Gaussian
     perception noise (``noise_position_std``, ``noise_velocity_std``); the ground truth is in
-    ``info["traffic"]``. Empty slots: x = d = D, y = V = 0, presence 0.
+    ``info["traffic"]``: shape (16, 5) = x, y, vx, vy, heading of each traffic vehicle in scenario
+    order, zero-padded to a fixed 16 rows (so vector envs can stack infos), with
+    ``info["traffic_present"]`` the (16,) mask of real rows (:func:`present_traffic` applies it).
+    Empty slots: x = d = D, y = V = 0, presence 0.
     With ``config={"observation": {"type": "kinematics"}}`` highway-env's Kinematics observation is used.
 
     ## Action Space
@@ -221,14 +214,29 @@ class OvertakeEnv(AbstractEnv):
     the road (ego centre outside the outer lane edges), or on success: the ego's centre is
     ``LENGTH + success_margin`` (5 + 10 m) ahead of the front vehicle's and the ego is within
     ``success_lateral_tolerance`` (1 m) of that vehicle's lane centre (``info["is_success"] = True``).
-    Truncated when the simulated time reaches ``duration``.
+    Truncated when the simulated time reaches ``duration``. Constant-velocity traffic is not
+    checked against itself; reactive traffic is (every pair), and a traffic-traffic crash stops
+    the two cars (highway-env) without ending the episode.
+
+    Collision fields of every ``info`` (fixed shapes): ``collided_with`` (index of the traffic
+    vehicle the ego hit, -1 if none), ``collision_dx``, ``collision_dy`` (its position minus the
+    ego's at contact, road frame [m]; inf if none), ``ego_keeping_lane`` (the ego's footprint is
+    inside one lane; at contact once it collided), ``at_fault_collision`` (nuPlan's rule,
+    :func:`overtake_env.collisions.at_fault_collision`: being run into from behind, or while
+    stopped, is not the ego's fault; a lateral hit is only while the ego straddles lanes) and
+    ``traffic_collisions`` (traffic-traffic collisions so far, each pair once).
 
     ## Arguments
     ``gym.make("overtake-v0", config={...}, render_mode=None | "rgb_array" | "human")``; every
-    config key is validated (``overtake_env.config``): unknown keys or bad values raise ``ValueError``.
+    config key is validated (``overtake_env.config``), also edits of ``env.unwrapped.config`` at
+    the next reset: unknown keys or bad values raise ``ValueError``. ``other_vehicles_type``:
+    ``"constant"`` or the import path of a highway-env ``IDMVehicle`` subclass (each traffic
+    vehicle's IDM target speed is its scenario speed).
 
     ## Version History
-    * v0: initial release.
+    * v0: initial release. Later additions that leave every episode unchanged: the collision
+      fields of ``info``, ``info["traffic"]`` padded to 16 rows with ``info["traffic_present"]``,
+      ``other_vehicles_type`` (was ignored; now ``"constant"`` by default).
     """
 
     @classmethod
@@ -264,6 +272,7 @@ class OvertakeEnv(AbstractEnv):
                 "screen_height": 200,
                 "centering_position": [0.3, 0.5],
                 "scaling": 5.0,
+                "other_vehicles_type": CONSTANT,
             }
         )
         return config
@@ -320,6 +329,7 @@ class OvertakeEnv(AbstractEnv):
             if unknown:
                 raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: ['config', 'scenario']")
         self._scenario_option = (options or {}).get("scenario")
+        self.configure(None)  # re-validates edits made to env.unwrapped.config since the last reset
         return super().reset(seed=seed, options=options)
 
     def _reset(self) -> None:
@@ -328,9 +338,16 @@ class OvertakeEnv(AbstractEnv):
             spec = validate_scenario(self._scenario_option, cfg["lanes_count"], cfg["road_length"])
         else:
             spec = generate_scenario(cfg["scenario"], self.np_random, cfg)
+        traffic_cls = vehicle_class(cfg["other_vehicles_type"])
+        if traffic_cls is not None:
+            _check_one_way(spec)
         self.scenario = spec
-        self.road = EgoRoad(
-            network=RoadNetwork.straight_road_network(cfg["lanes_count"], length=cfg["road_length"], speed_limit=30),
+        road_cls = EgoRoad if traffic_cls is None else ReactiveRoad
+        self.road = road_cls(
+            network=RoadNetwork.straight_road_network(
+                cfg["lanes_count"], length=cfg["road_length"],
+                speed_limit=30 if traffic_cls is None else None,  # None: IDM's target is the scenario speed
+            ),
             np_random=self.np_random,
             record_history=cfg["show_trajectories"],
         )
@@ -343,8 +360,14 @@ class OvertakeEnv(AbstractEnv):
         self.road.vehicles.append(ego)
         self.controlled_vehicles = [ego]
         for v in spec["vehicles"]:
-            heading = math.pi if v.get("oncoming", False) else 0.0
-            self.road.vehicles.append(TrafficVehicle(self.road, [v["x"], lane_y(v["lane"])], heading, v["speed"]))
+            position = [v["x"], lane_y(v["lane"])]
+            if traffic_cls is None:
+                heading = math.pi if v.get("oncoming", False) else 0.0
+                self.road.vehicles.append(TrafficVehicle(self.road, position, heading, v["speed"]))
+            else:
+                self.road.vehicles.append(
+                    painted(traffic_cls)(self.road, position, heading=0.0, speed=v["speed"], target_speed=v["speed"])
+                )
         front = front_vehicle_index(spec)
         self.front_vehicle = None if front is None else self.road.vehicles[1 + front]
         if self.front_vehicle is not None:
@@ -467,6 +490,10 @@ class OvertakeEnv(AbstractEnv):
         ego = self.vehicle
         k = self._kinematics
         front = self.front_vehicle
+        truth = self.traffic_state()
+        padded_traffic = np.zeros((MAX_VEHICLES, 5))
+        padded_traffic[: len(truth)] = truth
+        present = np.arange(MAX_VEHICLES) < len(truth)
         return {
             "speed": float(ego.speed),
             "crashed": bool(ego.crashed),
@@ -477,13 +504,38 @@ class OvertakeEnv(AbstractEnv):
             "lateral_acceleration": float(k.lateral_acceleration),
             "yaw_rate": float(k.yaw_rate),
             "min_ttc": self._min_ttc(),
-            "front_distance": math.inf if front is None else float(front.position[0] - ego.position[0] - Vehicle.LENGTH),
+            "front_distance": (
+                math.inf if front is None else float(front.position[0] - ego.position[0] - Vehicle.LENGTH)
+            ),
             "progress": float(ego.position[0] - self.scenario["ego"]["x"]),
             "time": float(self.time),
             "lane_index": int(round(ego.position[1] / LANE_WIDTH)),
             "ego_state": np.array([ego.position[0], ego.position[1], ego.heading, ego.speed]),
-            "traffic": self.traffic_state(),
+            "traffic": padded_traffic,
+            "traffic_present": present,
             "rewards": self._rewards(action),
+            **self._collision_info(),
+        }
+
+    def _ego_keeping_lane(self, box: VehicleBox) -> bool:
+        return in_one_lane(box.y, box.heading, box.length, box.width, LANE_WIDTH, self.config["lanes_count"])
+
+    def _collision_info(self) -> dict:
+        """The fixed-shape collision fields of ``info`` (see the class docstring, Episode End)."""
+        hit = self.road.ego_collision
+        if hit is None:
+            return {
+                # inf, not nan: gymnasium's check_env compares infos with == (and nan != nan)
+                "collided_with": -1, "collision_dx": math.inf, "collision_dy": math.inf,
+                "ego_keeping_lane": self._ego_keeping_lane(vehicle_box(self.vehicle)),
+                "at_fault_collision": False, "traffic_collisions": int(self.road.traffic_collisions),
+            }
+        keeping = self._ego_keeping_lane(hit.ego)
+        return {
+            "collided_with": int(hit.index),
+            "collision_dx": hit.other.x - hit.ego.x, "collision_dy": hit.other.y - hit.ego.y,
+            "ego_keeping_lane": keeping, "at_fault_collision": at_fault_collision(hit.ego, hit.other, keeping),
+            "traffic_collisions": int(self.road.traffic_collisions),
         }
 
 
@@ -516,3 +568,99 @@ class OvertakeTwoWayEnv(OvertakeEnv):
         config = super().default_config()
         config.update({"scenario": "twoway", "vehicles_count": 3, "duration": 40.0})
         return config
+
+
+class OvertakeReactiveEnv(OvertakeEnv):
+    """The overtake-v0 scene with reactive traffic: IDM car following, no lane changes.
+
+    ## Description
+    The scenarios of ``overtake-v0`` (same seed, same scenario), but every traffic vehicle is
+    highway-env's IDM driver (``other_vehicles_type="overtake_env.road.LaneKeepingIDMVehicle"``:
+    ``IDMVehicle`` with MOBIL lane changes off) whose target speed is its scenario speed: it keeps
+    that speed on a free lane and brakes for whatever is ahead of it in its lane, the ego
+    included. A car behind a braking ego brakes too instead of running into it; a car in the
+    passing lane brakes when the ego cuts in front of it. nuPlan's reactive closed loop, on the
+    paper's scene.
+
+    ## Observation Space
+    As ``overtake-v0``: ``Box(5n+3,)`` float32, the paper's feature vector plus presence flags,
+    ego lateral position and heading (see :class:`OvertakeEnv`).
+
+    ## Action Space
+    As ``overtake-v0``: ``Box([-5, -0.5], [5, 0.5])`` [m/s^2, rad], or the normalized /
+    discrete_meta options.
+
+    ## Reward
+    As ``overtake-v0`` (progress, comfort, collision, offroad, success terms in ``info["rewards"]``).
+
+    ## Starting State
+    As ``overtake-v0`` (the same generator; an explicit ``reset(options={"scenario": spec})``
+    replays a scene, whose ``speed`` entries become the IDM target speeds).
+
+    ## Episode End
+    As ``overtake-v0``. Every pair of vehicles is checked for collisions (highway-env's polygon
+    test); a traffic-traffic crash is counted in ``info["traffic_collisions"]`` and does not end the
+    episode. ``info["at_fault_collision"]`` classifies an ego collision by nuPlan's rule.
+
+    ## Arguments
+    ``gym.make("overtake-reactive-v0", config={...})``, every key of ``overtake-v0``.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update({"other_vehicles_type": "overtake_env.road.LaneKeepingIDMVehicle"})
+        return config
+
+
+class OvertakeDenseReactiveEnv(OvertakeDenseEnv):
+    """The overtake-dense-v0 scene with reactive traffic: IDM car following and MOBIL lane changes.
+
+    ## Description
+    The scenarios of ``overtake-dense-v0`` (3 lanes, up to 6 traffic vehicles; same seed, same
+    scenario), but every traffic vehicle is highway-env's ``IDMVehicle``
+    (``other_vehicles_type="highway_env.vehicle.behavior.IDMVehicle"``): IDM car following with its
+    scenario speed as target speed, and MOBIL lane changes (politeness 0, a change when it gains
+    0.2 m/s^2 and imposes no more than 2 m/s^2 of braking on the new follower; the ego is assumed
+    to want its current speed). Traffic may overtake slow cars, and may change into the lane the
+    ego is about to use.
+
+    ## Observation Space
+    As ``overtake-dense-v0``: ``Box(5n+3,)`` float32 (see :class:`OvertakeEnv`).
+
+    ## Action Space
+    As ``overtake-v0``: ``Box([-5, -0.5], [5, 0.5])`` [m/s^2, rad], or the normalized /
+    discrete_meta options.
+
+    ## Reward
+    As ``overtake-v0`` (terms in ``info["rewards"]``).
+
+    ## Starting State
+    As ``overtake-dense-v0`` (the same generator), or an explicit scenario via
+    ``reset(options={"scenario": spec})``.
+
+    ## Episode End
+    As ``overtake-v0``, 40 s. Every pair of vehicles is checked for collisions (highway-env's
+    polygon test); a traffic-traffic crash is counted in ``info["traffic_collisions"]`` and does not
+    end the episode. ``info["at_fault_collision"]`` classifies an ego collision by nuPlan's rule.
+
+    ## Arguments
+    ``gym.make("overtake-dense-reactive-v0", config={...})``, every key of ``overtake-v0``.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update({"other_vehicles_type": "highway_env.vehicle.behavior.IDMVehicle"})
+        return config
+
+
+def present_traffic(info: dict) -> np.ndarray:
+    """The rows of ``info["traffic"]`` that hold a vehicle, shape (m, 5): x, y, vx, vy, heading."""
+    return info["traffic"][info["traffic_present"]]

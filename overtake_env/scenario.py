@@ -7,9 +7,10 @@ A scenario is a plain dict, the format accepted by ``env.reset(options={"scenari
 
 ``lane`` is highway-env's lane index (lane ``i`` centred at ``y = 4 i`` m), ``x`` the position
 of the vehicle centre along the road, ``speed`` >= 0. An ``oncoming`` vehicle drives towards
--x (two-way traffic). Traffic keeps its lane and speed for the whole episode (constant
-velocity, as in the paper). The random generators draw only from the ``numpy.random.Generator``
-passed in, so the same seed gives the same scenario.
+-x (two-way traffic). With constant-velocity traffic (the paper's) every vehicle keeps its
+lane and speed for the whole episode; with reactive traffic ``speed`` is the start speed and the
+IDM target speed (oncoming vehicles need constant traffic). The random generators draw only
+from the ``numpy.random.Generator`` passed in, so the same seed gives the same scenario.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ VEHICLE_LENGTH = 5.0
 """highway-env's ``Vehicle.LENGTH`` [m]."""
 EGO_START_X = 60.0
 """Ego start position along the road [m] (room behind it for traffic)."""
+MAX_VEHICLES = 16
+"""Most traffic vehicles a scenario may hold (``info["traffic"]`` has this many rows)."""
 MIN_SAME_LANE_GAP = 12.0
 """Minimum centre distance between two vehicles generated in the same lane [m]."""
 _SAFE_MARGIN = 2.0
@@ -137,7 +140,7 @@ def prevent_traffic_collisions(vehicles: list[dict], duration: float) -> list[di
     for (_, oncoming), group in groups.items():
         sign = -1.0 if oncoming else 1.0
         group.sort(key=lambda v: sign * v["x"], reverse=True)  # leader first
-        for leader, follower in zip(group, group[1:]):
+        for leader, follower in zip(group, group[1:], strict=False):
             gap = abs(leader["x"] - follower["x"]) - VEHICLE_LENGTH - _SAFE_MARGIN
             follower["speed"] = float(min(follower["speed"], leader["speed"] + max(gap, 0.0) / duration))
     return out
@@ -162,7 +165,9 @@ def _number(where: str, value: Any, lo: float, hi: float) -> float:
 
 def _lane(where: str, value: Any, lanes_count: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < lanes_count:
-        raise ValueError(f"scenario {where} = {value!r} is invalid: expected an integer lane index in [0, {lanes_count - 1}]")
+        raise ValueError(
+            f"scenario {where} = {value!r} is invalid: expected an integer lane index in [0, {lanes_count - 1}]"
+        )
     return int(value)
 
 
@@ -195,8 +200,8 @@ def validate_scenario(spec: Any, lanes_count: int, road_length: float) -> dict:
     if not isinstance(spec, dict) or set(spec) != {"ego", "vehicles"}:
         raise ValueError(f"scenario must be a dict with exactly the keys 'ego' and 'vehicles'; got {spec!r}")
     ego = _entry("ego", spec["ego"], lanes_count, road_length, allow_oncoming=False)
-    if not isinstance(spec["vehicles"], (list, tuple)) or len(spec["vehicles"]) > 16:
-        raise ValueError("scenario 'vehicles' must be a list of at most 16 vehicle dicts")
+    if not isinstance(spec["vehicles"], (list, tuple)) or len(spec["vehicles"]) > MAX_VEHICLES:
+        raise ValueError(f"scenario 'vehicles' must be a list of at most {MAX_VEHICLES} vehicle dicts")
     vehicles = [
         _entry(f"vehicles[{i}]", v, lanes_count, road_length, allow_oncoming=True)
         for i, v in enumerate(spec["vehicles"])
@@ -205,7 +210,11 @@ def validate_scenario(spec: Any, lanes_count: int, road_length: float) -> dict:
     for i, (name_a, a) in enumerate(everyone):
         for name_b, b in everyone[i + 1 :]:
             if a["lane"] == b["lane"] and abs(a["x"] - b["x"]) < VEHICLE_LENGTH:
-                raise ValueError(f"scenario {name_a} and {name_b} overlap (same lane, centres {abs(a['x'] - b['x']):.2f} m apart < {VEHICLE_LENGTH} m)")
+                gap = abs(a["x"] - b["x"])
+                raise ValueError(
+                    f"scenario {name_a} and {name_b} overlap "
+                    f"(same lane, centres {gap:.2f} m apart < {VEHICLE_LENGTH} m)"
+                )
     return {"ego": ego, "vehicles": vehicles}
 
 

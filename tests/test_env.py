@@ -69,7 +69,7 @@ def test_determinism_same_seed_same_episode(env_id):
     a = _scripted(gym.make(env_id), 7, actions)
     b = _scripted(gym.make(env_id), 7, actions)
     assert len(a) == len(b)
-    for (oa, ra, ta, tra, ia), (ob, rb, tb, trb, ib) in zip(a, b):
+    for (oa, ra, ta, tra, ia), (ob, rb, tb, trb, ib) in zip(a, b, strict=True):
         np.testing.assert_array_equal(oa, ob)
         assert ra == rb and ta == tb and tra == trb
         assert ia.keys() == ib.keys()
@@ -132,7 +132,7 @@ def test_physics_constant_speed_collision_time():
             "vehicles": [{"lane": 1, "x": 60.0 + 5.0 + gap, "speed": v_front}]}
     env.reset(seed=0, options={"scenario": spec})
     predicted_steps = gap / (v_ego - v_front) / 0.1  # bumpers touch when centres are LENGTH apart
-    for step in range(1, 200):
+    for step in range(1, 200):  # noqa: B007 (the step count is checked after the loop)
         _, reward, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
         if terminated:
             break
@@ -215,14 +215,16 @@ def test_info_keys_every_step():
     env = gym.make("overtake-dense-v0")
     _, info = env.reset(seed=0)
     keys = {"crashed", "is_success", "speed", "acceleration", "jerk", "lateral_acceleration", "yaw_rate",
-            "min_ttc", "front_distance", "traffic", "ego_state", "offroad", "progress", "rewards"}
+            "min_ttc", "front_distance", "traffic", "traffic_present", "ego_state", "offroad", "progress", "rewards",
+            "collided_with", "collision_dx", "collision_dy", "ego_keeping_lane", "at_fault_collision",
+            "traffic_collisions"}
     assert keys <= set(info)
     _, _, _, _, info = env.step(np.array([1.0, 0.01], dtype=np.float32))
     assert keys <= set(info)
     assert info["acceleration"] == pytest.approx(1.0)
     assert info["jerk"] == pytest.approx(10.0)
     assert info["min_ttc"] > 0
-    assert info["traffic"].shape[1] == 5
+    assert info["traffic"].shape == (16, 5) and info["collided_with"] == -1 and info["ego_keeping_lane"]
 
 
 def test_min_ttc_matches_kinematics():
@@ -254,7 +256,7 @@ def test_variant_scenarios(env_id):
         assert cfg["vehicles_count"] == 6 and cfg["lanes_count"] == 3
 
 
-@pytest.mark.parametrize("key", sorted(k for k in ENV_RULES if k not in ("observation", "action", "other_vehicles_type")))
+@pytest.mark.parametrize("key", sorted(set(ENV_RULES) - {"observation", "action", "other_vehicles_type"}))
 def test_every_config_key_rejects_bad_values(key):
     bad_values = ["nonsense", float("nan"), -1e9, 1e9, [1e9, -1e9]]
     default = overtake_env.OvertakeEnv.default_config()[key]
@@ -302,9 +304,11 @@ def test_reset_config_option_is_validated_and_applied():
     ({"ego": {"lane": 1, "x": float("nan"), "speed": 10.0}, "vehicles": []}, r"ego\.x"),
     ({"ego": {"lane": 1, "x": 60.0, "speed": -3.0}, "vehicles": []}, r"ego\.speed"),
     ({"ego": {"lane": 1, "x": 60.0, "speed": 10.0}, "vehicles": [{"lane": 1, "x": 62.0, "speed": 5.0}]}, "overlap"),
-    ({"ego": {"lane": 1, "x": 60.0, "speed": 10.0}, "vehicles": [{"lane": 0, "x": 90.0, "speed": 5.0, "colour": 1}]}, "unknown keys"),
+    ({"ego": {"lane": 1, "x": 60.0, "speed": 10.0}, "vehicles": [{"lane": 0, "x": 90.0, "speed": 5.0, "colour": 1}]},
+     "unknown keys"),
     ({"ego": {"lane": 1, "x": 60.0, "speed": 10.0}}, "exactly the keys"),
-    ({"ego": {"lane": 1, "x": 60.0, "speed": 10.0}, "vehicles": [{"lane": 0, "x": 90.0, "speed": 5.0, "oncoming": "yes"}]}, "oncoming"),
+    ({"ego": {"lane": 1, "x": 60.0, "speed": 10.0},
+      "vehicles": [{"lane": 0, "x": 90.0, "speed": 5.0, "oncoming": "yes"}]}, "oncoming"),
 ])
 def test_malformed_scenario_raises(spec, fragment):
     env = gym.make("overtake-v0")
@@ -314,11 +318,14 @@ def test_malformed_scenario_raises(spec, fragment):
 
 def test_explicit_scenario_is_placed_exactly():
     spec = {"ego": {"lane": 1, "x": 70.0, "speed": 13.0},
-            "vehicles": [{"lane": 1, "x": 100.0, "speed": 5.0}, {"lane": 0, "x": 300.0, "speed": 7.0, "oncoming": True}]}
+            "vehicles": [{"lane": 1, "x": 100.0, "speed": 5.0},
+                         {"lane": 0, "x": 300.0, "speed": 7.0, "oncoming": True}]}
     env = gym.make("overtake-twoway-v0")
     _, info = env.reset(seed=0, options={"scenario": spec})
     np.testing.assert_allclose(info["ego_state"], [70.0, 4.0, 0.0, 13.0])
-    np.testing.assert_allclose(info["traffic"][:, :3], [[100.0, 4.0, 5.0], [300.0, 0.0, -7.0]], atol=1e-9)
+    np.testing.assert_allclose(overtake_env.present_traffic(info)[:, :3], [[100.0, 4.0, 5.0], [300.0, 0.0, -7.0]],
+                               atol=1e-9)
+    assert info["traffic"].shape == (16, 5) and info["traffic_present"].tolist() == [True, True] + [False] * 14
 
 
 @pytest.mark.parametrize("action", [
