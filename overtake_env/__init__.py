@@ -1,8 +1,10 @@
 """overtake-env: Gymnasium overtaking environments on highway-env (Duggal et al.'s scenario).
 
 Importing this package registers the environments, so ``gym.make("overtake-v0")`` works, and
-``gym.make("overtake_env:overtake-v0")`` imports and registers it in a fresh process (e.g. an
-SB3 ``SubprocVecEnv`` worker).
+``gym.make("overtake_env:overtake-v0")`` imports and registers it in a fresh process. It also
+adds itself to the modules that multiprocessing's forkserver preloads, so the workers of SB3's
+``SubprocVecEnv`` (forkserver by default on Linux) know the bare ids too; with the ``spawn``
+start method, or a forkserver started before this import, use the ``overtake_env:`` form.
 """
 
 from __future__ import annotations
@@ -41,7 +43,21 @@ def register_envs() -> None:
             register(id=env_id, entry_point=entry_point)
 
 
+def _preload_in_forkserver() -> None:
+    """Make forkserver children import this package (registering the ids) before they unpickle
+    an env factory; the preload list is kept, this package appended (no effect once it runs)."""
+    try:
+        from multiprocessing import forkserver
+
+        modules = list(getattr(forkserver._forkserver, "_preload_modules", ["__main__"]))
+    except (ImportError, AttributeError):  # no forkserver on this platform
+        return
+    if __name__ not in modules:
+        forkserver.set_forkserver_preload([*modules, __name__])
+
+
 register_envs()
+_preload_in_forkserver()
 
 __all__ = [
     "ENV_IDS",
