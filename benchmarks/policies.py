@@ -22,7 +22,8 @@ None); the leaderboard evaluates each and pools them into one row. Optional file
 ``<stem>.json`` (metadata; if it has ``"env_id"`` or ``"action"`` keys they must match what the
 leaderboard runs) and ``<stem>.vecnormalize.pkl`` (SB3 ``VecNormalize`` statistics, applied to the
 observation before ``model.predict``). :func:`train_command` names the command that trains a
-missing checkpoint.
+missing checkpoint. The reactive ids run zero-shot on the checkpoints of the constant-traffic id of
+the same layout while they have none of their own (:data:`ZERO_SHOT_SOURCES`, :func:`zero_shot_source`).
 """
 
 from __future__ import annotations
@@ -72,7 +73,9 @@ __all__ = [
     "PolicySpec",
     "PolicyUnavailable",
     "SB3Policy",
+    "ZERO_SHOT_SOURCES",
     "check_train_seed",
+    "checkpoint_env_id",
     "distribution_versions",
     "files_fingerprint",
     "find_checkpoint",
@@ -90,6 +93,7 @@ __all__ = [
     "register_policy",
     "train_command",
     "train_steps",
+    "zero_shot_source",
 ]
 
 
@@ -363,6 +367,25 @@ def train_command(algo: str, env_id: str, seed: int = 0) -> str:
     return TRAIN_COMMAND.format(algo=algo, env_id=env_id, steps=steps, seed=check_train_seed(seed))
 
 
+ZERO_SHOT_SOURCES = {"overtake-reactive-v0": "overtake-v0", "overtake-dense-reactive-v0": "overtake-dense-v0"}
+"""Env id -> the constant-traffic id of the same layout whose RL checkpoints it is evaluated with,
+zero-shot, while it has no checkpoints of its own (reactive traffic, issue 21)."""
+
+
+def checkpoint_env_id(algo: str, env_id: str, directory: Path | None = None) -> str:
+    """The env id whose ``algo`` checkpoints run on ``env_id``: its own, or (when it has none) its
+    :data:`ZERO_SHOT_SOURCES` entry."""
+    if env_id in ZERO_SHOT_SOURCES and not find_checkpoints(algo, env_id, directory):
+        return ZERO_SHOT_SOURCES[env_id]
+    return env_id
+
+
+def zero_shot_source(algo: str, env_id: str, directory: Path | None = None) -> str | None:
+    """The env id ``algo`` was trained on when it runs zero-shot on ``env_id`` (None: trained on it)."""
+    source = checkpoint_env_id(algo, env_id, directory)
+    return None if source == env_id else source
+
+
 def find_checkpoints(algo: str, env_id: str, directory: Path | None = None) -> dict[int, Path]:
     """Training seed k -> checkpoint ``<algo>-<env_id>-seed<k>.zip`` for every k present, ascending
     ({} if none or the folder does not exist)."""
@@ -429,7 +452,7 @@ def _vecnormalize_path(checkpoint: Path) -> Path:
 def _rl_availability(algo: str) -> Callable[[str], str | None]:
     def check(env_id: str) -> str | None:
         try:
-            find_checkpoint(algo, env_id)
+            find_checkpoint(algo, checkpoint_env_id(algo, env_id))
         except PolicyUnavailable as exc:
             return str(exc)
         return None
@@ -440,15 +463,19 @@ def _rl_availability(algo: str) -> Callable[[str], str | None]:
 def load_rl_policy(algo: str, env_id: str, env_config: dict, directory: Path | None = None,
                    train_seed: int | None = None) -> SB3Policy:
     """Load the SB3 checkpoint of ``algo`` for ``env_id`` and training seed ``train_seed`` (None:
-    the lowest present; see the module docstring for the files)."""
+    the lowest present; see the module docstring for the files). An id of :data:`ZERO_SHOT_SOURCES`
+    without checkpoints of its own loads its source's (``metadata["zero_shot_from"]`` names it)."""
     check_rl_algo(algo)
-    path = find_checkpoint(algo, env_id, directory, train_seed)
+    trained_on = checkpoint_env_id(algo, env_id, directory)
+    path = find_checkpoint(algo, trained_on, directory, train_seed)
     meta_path = path.with_suffix(".json")
     metadata: dict = {}
     if meta_path.is_file():
         metadata = json.loads(meta_path.read_text())
-        if "env_id" in metadata and metadata["env_id"] != env_id:
-            raise ValueError(f"{meta_path} says env_id {metadata['env_id']!r}, but it is loaded for {env_id!r}")
+        if "env_id" in metadata and metadata["env_id"] != trained_on:
+            raise ValueError(f"{meta_path} says env_id {metadata['env_id']!r}, but it is loaded for {trained_on!r}")
+    if trained_on != env_id:
+        metadata = {**metadata, "zero_shot_from": trained_on}
         want = RL_ALGORITHMS[algo][1]["action"]
         if "action" in metadata and {"normalized": False, **metadata["action"]}.get("type") != want["type"]:
             raise ValueError(f"{meta_path} says action {metadata['action']}, but {algo} runs with {want}")
@@ -492,7 +519,7 @@ def _rl_factory(algo: str) -> Callable[..., Any]:
 
 def _rl_train_seeds(algo: str) -> Callable[[str], list[int]]:
     def seeds(env_id: str) -> list[int]:
-        return list(find_checkpoints(algo, env_id))
+        return list(find_checkpoints(algo, checkpoint_env_id(algo, env_id)))
 
     return seeds
 
@@ -500,7 +527,7 @@ def _rl_train_seeds(algo: str) -> Callable[[str], list[int]]:
 def _rl_sources(algo: str) -> Callable[[str, int | None], list[Path | str]]:
     def sources(env_id: str, train_seed: int | None) -> list[Path | str]:
         try:
-            path = find_checkpoint(algo, env_id, train_seed=train_seed)
+            path = find_checkpoint(algo, checkpoint_env_id(algo, env_id), train_seed=train_seed)
         except PolicyUnavailable:
             return []  # nothing to run: the hash of the common sources only
         # The policy network runs benchmarks.features_extractor; the shipped checkpoints import it
