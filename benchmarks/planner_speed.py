@@ -84,8 +84,8 @@ def _scene(env_id: str = "overtake-v0", seed: int = 3):
 def bench_velocity_obstacle(repeats: int = 200) -> list[dict]:
     """The VO stage (eqs. 2-5) over the whole family: nominal timing, predictions, intervals, s_res."""
     from planners import HeuristicPerturbationPlanner, PlannerConfig
-    from planners.policy import candidate_scales
     from planners.primitives import PrimitiveConfig, candidate_family
+    from planners.screening import candidate_scales
 
     env, obs = _scene()
     rows = []

@@ -11,7 +11,8 @@ Each entry also records the action config it needs (merged into the env config b
 normalised [-1, 1] box, every other policy the default physical box.
 
 Registered names: ``constant-speed``, ``idm-mobil``, ``frenet`` (:mod:`benchmarks.baselines`),
-``heuristic``, ``paper`` (``planners.HeuristicPerturbationPlanner`` / ``planners.PaperPlanner``,
+``heuristic``, ``paper``, ``paper-only`` (``planners.HeuristicPerturbationPlanner`` / ``planners.PaperPlanner``;
+``paper-only`` is ``PaperPlanner(env, rules="paper")``, the paper's method without the situation rules,
 imported lazily), ``ppo``, ``sac``, ``dqn`` (SB3 checkpoints, loaded lazily).
 
 RL checkpoints: ``<models_dir>/<algo>-<env_id>-seed<k>.zip`` with ``models_dir`` =
@@ -315,16 +316,17 @@ def _planner_availability(cls_name: str) -> Callable[[str], str | None]:
     return check
 
 
-def _planner_factory(cls_name: str) -> Callable[[str, dict], Any]:
+def _planner_factory(cls_name: str, **kwargs: Any) -> Callable[[str, dict], Any]:
     def factory(env_id: str, env_config: dict) -> Any:
         cls = _import_planner(cls_name)
-        return cls(_config_env(env_id, env_config))
+        return cls(_config_env(env_id, env_config), **kwargs)
 
     return factory
 
 
-_planner_sources = imported_sources("planners")
-"""The planners package, what it imports and planners/data (the SVM selector)."""
+_planner_sources = imported_sources("planners.policy")
+"""The planner (``planners/__init__.py`` imports its names lazily, so the roots are the planner's
+module), everything it imports and planners/data (the SVM selector)."""
 
 
 register_policy("heuristic", _planner_factory("HeuristicPerturbationPlanner"), kind="planner",
@@ -332,6 +334,9 @@ register_policy("heuristic", _planner_factory("HeuristicPerturbationPlanner"), k
                 availability=_planner_availability("HeuristicPerturbationPlanner"), sources=_planner_sources)
 register_policy("paper", _planner_factory("PaperPlanner"), kind="planner",
                 description="paper's planner: RCS + SVM-reduced Bezier primitives + VO + SCP time scaling",
+                availability=_planner_availability("PaperPlanner"), sources=_planner_sources)
+register_policy("paper-only", _planner_factory("PaperPlanner", rules="paper"), kind="planner",
+                description="the paper's method alone: `paper` with every situation rule of planners.rules off",
                 availability=_planner_availability("PaperPlanner"), sources=_planner_sources)
 
 

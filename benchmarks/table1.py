@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.runner import DEFAULT_SPLIT, SPLITS, check_split
-from benchmarks.svm_dataset import DEFAULT_DATA, ENV_IDS, SCORE_TOLERANCE
+from planners.selector_training import DEFAULT_DATA, ENV_IDS, SCORE_TOLERANCE
 
 HEURISTIC_GRIDS = ((4, 5), (5, 8), (6, 10), (8, 10))
 """(P, Q) of the heuristic rows: N = P*Q + 1 = 21, 41, 61, 81."""
@@ -70,26 +70,25 @@ def _timed(cls: type) -> type:
     """Subclass of a planner class that records the time of its candidate-search stage per replan."""
 
     class Timed(cls):  # type: ignore[misc, valid-type]
-        def _evaluate_situation(self, *args: Any, **kwargs: Any) -> Any:
+        def _search(self, ctx: Any, pass_lane: Any) -> Any:
             start = time.perf_counter()
-            ev = super()._evaluate_situation(*args, **kwargs)
+            ev = super()._search(ctx, pass_lane)
             self.last_info["search_time"] = time.perf_counter() - start
-            self._search_args = (args, kwargs)
+            self._search_args = (ctx, pass_lane)
             return ev
 
         def floor_search_time(self) -> float:
             """Time of the last replan's search with lane keeping only (no overtaking candidate):
             what any subset selection still pays (candidates, assessment, VO set-up)."""
-            from planners.policy import PaperPlanner
+            from dataclasses import replace
 
-            args, kwargs = self._search_args
-            selector, self.selector = self.selector, (lambda features, family: np.zeros(0, dtype=int))
-            try:
-                start = time.perf_counter()
-                PaperPlanner._evaluate_situation(self, *args, **kwargs)
-                return time.perf_counter() - start
-            finally:
-                self.selector = selector
+            from planners.search import evaluate_situation
+
+            ctx, pass_lane = self._search_args
+            floor = replace(ctx, selector=lambda features, family: np.zeros(0, dtype=int))
+            start = time.perf_counter()
+            evaluate_situation(floor, pass_lane)
+            return time.perf_counter() - start
 
     Timed.__name__ = f"Timed{cls.__name__}"
     return Timed
@@ -105,7 +104,7 @@ OUTCOME_PLANNERS = ("heuristic-81", "svm")
 def make_planners(env: Any, model_path: str | None = None) -> list[tuple[str, int, str, Any]]:
     """(name, N, search, planner) of every Table I row for ``env``: each planner in both searches."""
     from planners import HeuristicPerturbationPlanner, PaperPlanner
-    from planners.policy import PlannerConfig
+    from planners.config import PlannerConfig
     from planners.primitives import PrimitiveConfig
     from planners.selector import SvmPrimitiveSelector
 
@@ -195,8 +194,8 @@ def run_table(episodes: int, timing_episodes: int, seed: int = 0, workers: int =
 
 def class_agreement(data: Path, model_path: str | None = None) -> dict[str, float] | None:
     """Same-class agreement of the SVM search with the exhaustive one on the data set's test split (None if absent)."""
-    from benchmarks.svm_dataset import evaluate_selector, read_dataset
     from planners.selector import SvmPrimitiveSelector
+    from planners.selector_training import evaluate_selector, read_dataset
 
     if not Path(data).is_file():
         return None

@@ -67,6 +67,8 @@ __all__ = [
     "NominalTiming",
     "overtaking_candidates",
     "lane_keeping_candidate",
+    "prompt_lane_keeping",
+    "prompt_return_reach",
     "candidate_family",
     "class_of",
     "class_members",
@@ -667,6 +669,12 @@ def prompt_return_reach(speed: float, config: PrimitiveConfig) -> float:
     most the longest."""
     lc_min, lc_max = config.lane_change_length_range
     return float(min(max(LANE_KEEP_RETURN_TIME * speed, 0.5 * lc_min), lc_max))
+
+
+def prompt_lane_keeping(ego: EgoState, y_lane: float, config: PrimitiveConfig) -> CandidateSet:
+    """A lane-keeping candidate (:func:`lane_keeping_candidate`) that reaches the lane centre ``y_lane``
+    within :func:`prompt_return_reach` (the SLOW-DOWN fallback's path and a held lane)."""
+    return lane_keeping_candidate(ego, y_lane, 3.0 * prompt_return_reach(ego.speed, config))
 
 
 def candidate_family(

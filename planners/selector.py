@@ -12,13 +12,15 @@ selector at every replan, and most replans of a blocked or finished pass have no
 candidate, so learning that case is what keeps those replans from widening to all N.
 
 Label of a scenario: the class of the optimal overtaking candidate of the exhaustive search
-(:attr:`planners.policy.CandidateEvaluation.best_overtake`: feasible, ``s_res`` closest to 1,
+(:attr:`planners.search.CandidateEvaluation.best_overtake`: feasible, ``s_res`` closest to 1,
 ties to the lowest index), or ``none_label`` when no candidate is feasible (:func:`optimal_labels`).
 
 Widening (III-C: "one is not guaranteed collision avoidance over these m trajectories"). For a
 predicted class ``k`` the searched tiers are: class ``k`` -> classes ``k-1 .. k+1`` -> all N
-(:meth:`ClassLayout.tiers`). :class:`SvmPaperPlanner` evaluates tier 0 and widens one tier at a
-time while no overtaking candidate is feasible, counting each widening in ``planner.widenings``.
+(:meth:`ClassLayout.tiers`). The selector is stateless: :func:`search_tiers` returns the tiers of
+one prediction, and the planner's search (:func:`planners.search.evaluate_situation`) evaluates
+tier 0 and widens one tier at a time while no overtaking candidate is feasible, counting each
+widening in ``planner.widenings``.
 A predicted ``none`` searches the best-ranked overtaking class and widens the same way (its
 neighbours, then all N): a ``none`` predicted at every replan of a pass that has become possible,
 e.g. after oncoming traffic went by, must not keep the ego behind the front vehicle to the time
@@ -26,13 +28,14 @@ limit. The full search of a blocked replan costs VO evaluations only (nothing is
 nothing is time-scaled); measured +6 % CPU on dense against stopping at the neighbours.
 Widening is skipped where it cannot change the plan: no vehicle to pass or one not slower than
 the cruise speed (the planner then rejects every overtaking candidate whatever the subset, see
-``PaperPlanner._pass_length``), or a cycle whose decision does not depend on feasibility (no
+``planners.search.pass_length``), or a cycle whose decision does not depend on feasibility (no
 front vehicle detected, an oncoming one, SYSTEM-STOP, or a pass already completed; Fig. 3).
 
-Model. Training (``benchmarks.svm_dataset train``) fits sklearn's
-``Pipeline(StandardScaler(), SVC(kernel="rbf"))``; the shipped file stores the fitted arrays
-(scaler mean/scale, support vectors, dual coefficients, intercepts, gamma), not a pickled
-estimator, so loading needs numpy only and survives sklearn upgrades. :class:`RbfSvm` evaluates
+Model. Training (:mod:`planners.selector_training`, ``./run.sh bench-cli svm-train``) fits
+sklearn's ``Pipeline(StandardScaler(), SVC(kernel="rbf"))``; the shipped file stores the fitted
+arrays (scaler mean/scale, support vectors, dual coefficients, intercepts, gamma) as a ``.npz``
+read with ``allow_pickle=False``, not a pickled estimator, so loading a model file never
+executes code, needs numpy only and survives sklearn upgrades. :class:`RbfSvm` evaluates
 libsvm's one-vs-one decision (``K = exp(-gamma |x - sv|^2)``, one kernel row for all pairs) in a
 few tens of microseconds; tests check it against sklearn's ``predict``/``decision_function``.
 Metadata (``svm_selector.json``) records the feature layout, class layout and primitive grid;
@@ -43,14 +46,16 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from planners.policy import PaperPlanner, PlannerConfig, overtake_admissible
+from planners.config import PlannerConfig
 from planners.primitives import OVERTAKE, CandidateSet, PrimitiveConfig, class_members, n_classes
+from planners.screening import overtake_admissible
 
 __all__ = [
     "DATA_DIR",
@@ -59,21 +64,23 @@ __all__ = [
     "ClassLayout",
     "RbfSvm",
     "SvmPrimitiveSelector",
-    "SvmPaperPlanner",
     "family_context",
     "selector_features",
     "lane_features",
     "feature_count",
     "overtake_feasible",
     "optimal_labels",
-    "make_paper_planner",
     "metadata_path",
+    "load_model_arrays",
+    "load_selector",
+    "save_model_arrays",
+    "search_tiers",
 ]
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 """Where the shipped model lives (package data ``planners/data/*``)."""
-DEFAULT_MODEL_PATH = DATA_DIR / "svm_selector.joblib"
-"""The shipped selector; its metadata is the ``.json`` beside it."""
+DEFAULT_MODEL_PATH = DATA_DIR / "svm_selector.npz"
+"""The shipped selector (plain arrays, ``numpy.load(allow_pickle=False)``); its metadata is the ``.json`` beside it."""
 MODEL_FORMAT = "rbf-svm-ovo-arrays/1"
 """Version tag of the stored arrays (see :meth:`RbfSvm.to_arrays`)."""
 
@@ -187,7 +194,8 @@ def optimal_labels(s_res: np.ndarray, feasible: np.ndarray, layout: ClassLayout)
     s_res = np.atleast_2d(np.asarray(s_res, dtype=float))
     feasible = np.atleast_2d(np.asarray(feasible, dtype=bool))
     if s_res.shape != feasible.shape or s_res.shape[-1] != layout.n_overtaking:
-        raise ValueError(f"s_res and feasible must both have shape (M, {layout.n_overtaking}), got {s_res.shape}, {feasible.shape}")
+        raise ValueError(f"s_res and feasible must both have shape (M, {layout.n_overtaking}), "
+                         f"got {s_res.shape}, {feasible.shape}")
     return np.asarray(layout.class_of(_best_index(s_res, feasible)))
 
 
@@ -212,8 +220,9 @@ def family_context(family: CandidateSet) -> np.ndarray:
     return np.array([cp[0, 0, 0, 1] - home_y, pass_y - home_y, math.atan2(step[1], step[0])])
 
 
-def lane_features(paper_features: np.ndarray, context: np.ndarray, max_distance: float = 150.0,
-                  lane_width: float = 4.0) -> np.ndarray:
+def lane_features(
+    paper_features: np.ndarray, context: np.ndarray, max_distance: float = 150.0, lane_width: float = 4.0
+) -> np.ndarray:
     """Lane-sorted situation (k, 14) from the paper's vector (k, 4n+1) and the family context (k, 3) (III-B).
 
     Columns: V_0, the three context values, then for (home lane, ahead), (home lane, behind),
@@ -227,8 +236,8 @@ def lane_features(paper_features: np.ndarray, context: np.ndarray, max_distance:
     n = (x_all.shape[1] - 1) // 4
     if x_all.shape[1] != 4 * n + 1 or n < 1 or ctx.shape != (x_all.shape[0], N_CONTEXT):
         raise ValueError(f"need paper features (k, 4n+1) and context (k, {N_CONTEXT}), got {x_all.shape}, {ctx.shape}")
-    x, y = x_all[:, 0:2 * n:2], x_all[:, 1:2 * n:2]
-    v0, v = x_all[:, 3 * n], x_all[:, 3 * n + 1:]
+    x, y = x_all[:, 0 : 2 * n : 2], x_all[:, 1 : 2 * n : 2]
+    v0, v = x_all[:, 3 * n], x_all[:, 3 * n + 1 :]
     present = ~((x >= max_distance - 1e-9) & (y == 0.0) & (v == 0.0))
     lane = np.round((y + ctx[:, :1]) / lane_width)
     home = present & (lane == 0)
@@ -252,15 +261,24 @@ def lane_features(paper_features: np.ndarray, context: np.ndarray, max_distance:
 
 def feature_count(feature_set: str, n: int) -> int:
     """Classifier input size F of ``feature_set`` for n observed vehicles."""
-    sizes = {"paper": 4 * n + 1, "paper+lane": 4 * n + 1 + N_CONTEXT, "lanes": N_LANE_FEATURES,
-             "lanes+a0": N_LANE_FEATURES + 1}
+    sizes = {
+        "paper": 4 * n + 1,
+        "paper+lane": 4 * n + 1 + N_CONTEXT,
+        "lanes": N_LANE_FEATURES,
+        "lanes+a0": N_LANE_FEATURES + 1,
+    }
     if feature_set not in sizes:
         raise ValueError(f"feature_set must be one of {FEATURE_SETS}, got {feature_set!r}")
     return sizes[feature_set]
 
 
-def selector_features(paper_features: np.ndarray, context: np.ndarray | None, feature_set: str,
-                      max_distance: float = 150.0, acceleration: np.ndarray | float | None = None) -> np.ndarray:
+def selector_features(
+    paper_features: np.ndarray,
+    context: np.ndarray | None,
+    feature_set: str,
+    max_distance: float = 150.0,
+    acceleration: np.ndarray | float | None = None,
+) -> np.ndarray:
     """The classifier input (k, F) for ``feature_set`` from paper features (k, 4n+1), family context
     (k, 3) and, for ``lanes+a0``, the ego's last commanded acceleration (k,) [m/s^2]."""
     if feature_set not in FEATURE_SETS:
@@ -306,9 +324,15 @@ class RbfSvm:
             object.__setattr__(self, name, np.asarray(getattr(self, name)))
         n_cls = len(self.classes)
         s, f = self.support_vectors.shape
-        if (self.mean.shape != (f,) or self.scale.shape != (f,) or self.dual_coef.shape != (n_cls - 1, s)
-                or self.intercept.shape != (n_cls * (n_cls - 1) // 2,) or self.n_support.shape != (n_cls,)
-                or int(self.n_support.sum()) != s or n_cls < 2):
+        if (
+            self.mean.shape != (f,)
+            or self.scale.shape != (f,)
+            or self.dual_coef.shape != (n_cls - 1, s)
+            or self.intercept.shape != (n_cls * (n_cls - 1) // 2,)
+            or self.n_support.shape != (n_cls,)
+            or int(self.n_support.sum()) != s
+            or n_cls < 2
+        ):
             raise ValueError("RbfSvm arrays have inconsistent shapes (not a fitted multi-class SVC)")
         if not (math.isfinite(self.gamma) and self.gamma > 0):
             raise ValueError(f"RbfSvm.gamma must be finite and > 0, got {self.gamma}")
@@ -318,9 +342,9 @@ class RbfSvm:
         start = np.concatenate([[0], np.cumsum(self.n_support)])
         pi, pj = np.triu_indices(n_cls, k=1)
         weight = np.zeros((len(pi), s))
-        for p, (i, j) in enumerate(zip(pi, pj)):
-            weight[p, start[i]:start[i + 1]] = self.dual_coef[j - 1, start[i]:start[i + 1]]
-            weight[p, start[j]:start[j + 1]] = self.dual_coef[i, start[j]:start[j + 1]]
+        for p, (i, j) in enumerate(zip(pi, pj, strict=True)):
+            weight[p, start[i] : start[i + 1]] = self.dual_coef[j - 1, start[i] : start[i + 1]]
+            weight[p, start[j] : start[j + 1]] = self.dual_coef[i, start[j] : start[j + 1]]
         eye = np.eye(n_cls)
         object.__setattr__(self, "_first", eye[pi])  # (pairs, L) one-hot of the pair's first class
         object.__setattr__(self, "_second", eye[pj])
@@ -338,22 +362,42 @@ class RbfSvm:
         scaler, svc = pipeline[0], pipeline[-1]
         if getattr(svc, "kernel", None) != "rbf" or len(pipeline) != 2:
             raise ValueError("expected Pipeline(StandardScaler(), SVC(kernel='rbf'))")
-        return cls(mean=scaler.mean_, scale=scaler.scale_, support_vectors=svc.support_vectors_,
-                   dual_coef=svc.dual_coef_, intercept=svc.intercept_, n_support=svc.n_support_,
-                   classes=svc.classes_, gamma=float(svc._gamma))
+        return cls(
+            mean=scaler.mean_,
+            scale=scaler.scale_,
+            support_vectors=svc.support_vectors_,
+            dual_coef=svc.dual_coef_,
+            intercept=svc.intercept_,
+            n_support=svc.n_support_,
+            classes=svc.classes_,
+            gamma=float(svc._gamma),
+        )
 
     def to_arrays(self) -> dict[str, Any]:
-        """The stored form (a dict of arrays, joblib-dumped)."""
-        return {"format": MODEL_FORMAT, "mean": self.mean, "scale": self.scale, "support_vectors": self.support_vectors,
-                "dual_coef": self.dual_coef, "intercept": self.intercept, "n_support": self.n_support,
-                "classes": self.classes, "gamma": self.gamma}
+        """The stored form: a dict of plain arrays (saved as ``.npz``, :func:`save_model_arrays`)."""
+        return {
+            "format": MODEL_FORMAT,
+            "mean": self.mean,
+            "scale": self.scale,
+            "support_vectors": self.support_vectors,
+            "dual_coef": self.dual_coef,
+            "intercept": self.intercept,
+            "n_support": self.n_support,
+            "classes": self.classes,
+            "gamma": self.gamma,
+        }
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, Any]) -> RbfSvm:
         """Inverse of :meth:`to_arrays`; ``ValueError`` on another format."""
-        if not isinstance(arrays, dict) or arrays.get("format") != MODEL_FORMAT:
+        if not isinstance(arrays, dict) or str(arrays.get("format")) != MODEL_FORMAT:
             raise ValueError(f"not a selector model of format {MODEL_FORMAT!r}")
-        return cls(**{k: v for k, v in arrays.items() if k != "format"})
+        expected = {"mean", "scale", "support_vectors", "dual_coef", "intercept", "n_support", "classes", "gamma"}
+        if set(arrays) - {"format"} != expected:
+            raise ValueError(
+                f"selector model arrays must be {sorted(expected)}, got {sorted(set(arrays) - {'format'})}"
+            )
+        return cls(**{k: v for k, v in arrays.items() if k not in ("format", "gamma")}, gamma=float(arrays["gamma"]))
 
     def pairwise_decision(self, x: np.ndarray) -> np.ndarray:
         """One-vs-one decision values (k, L(L-1)/2); > 0 votes for the first class of the pair (libsvm)."""
@@ -394,7 +438,7 @@ class RbfSvm:
 
 
 # --------------------------------------------------------------------------------------------
-# The selector (III-B/C) with widening tiers
+# Model files: plain arrays, never pickle
 # --------------------------------------------------------------------------------------------
 
 
@@ -403,20 +447,41 @@ def metadata_path(model_path: str | Path) -> Path:
     return Path(model_path).with_suffix(".json")
 
 
-class SvmPrimitiveSelector:
-    """The planner's ``selector`` (``(paper features, family) -> family indices``) with widening.
+def save_model_arrays(path: str | Path, arrays: dict[str, Any]) -> None:
+    """Write :meth:`RbfSvm.to_arrays` as a compressed ``.npz`` of plain (non-object) arrays."""
+    np.savez_compressed(Path(path), **{k: np.asarray(v) for k, v in arrays.items()})
 
-    Each call classifies the features (cached per input until :meth:`begin`, so the two
-    nominal-speed passes of one replan classify once) and returns the family indices of the
-    current widening level: ``widen_to(0)`` = the predicted class, ``1`` = with its neighbouring
-    classes, ``2`` = all N (:meth:`ClassLayout.tiers`). ``levels`` is how many levels this
-    replan's prediction has (``len(ClassLayout.tiers(k))``, at most 3; a predicted ``none`` starts
-    from the best-ranked overtaking class).
-    :class:`planners.policy.PaperPlanner` drives the widening.
+
+def load_model_arrays(path: str | Path) -> dict[str, Any]:
+    """The arrays of a ``.npz`` model file, read with ``allow_pickle=False``: a pickle (e.g. an old
+    joblib model) or an object array raises ``ValueError`` instead of executing code."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError, AttributeError) as exc:
+        raise ValueError(
+            f"selector model {path} is not a plain-array .npz file ({type(exc).__name__}: {exc}); "
+            "pickled models (joblib, .pkl) are refused because loading them can execute code"
+        ) from exc
+
+
+# --------------------------------------------------------------------------------------------
+# The selector (III-B/C): a stateless prediction of the search tiers
+# --------------------------------------------------------------------------------------------
+
+
+class SvmPrimitiveSelector:
+    """The learned selector (III-B/C): ``tiers(paper features, family, acceleration)`` -> the
+    predicted label and the family indices of each widening tier: the predicted class, with its
+    neighbouring classes, all N (:meth:`ClassLayout.tiers`; a predicted ``none`` starts from the
+    best-ranked overtaking class). Stateless: the same input gives the same tiers (predictions
+    are memoised by input). The planner's search widens (:func:`planners.search.evaluate_situation`).
     """
 
-    def __init__(self, model: RbfSvm, layout: ClassLayout, feature_set: str = "paper",
-                 metadata: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self, model: RbfSvm, layout: ClassLayout, feature_set: str = "paper", metadata: dict[str, Any] | None = None
+    ) -> None:
         if not isinstance(model, RbfSvm):
             raise TypeError(f"model must be an RbfSvm, got {type(model).__name__}")
         if not isinstance(layout, ClassLayout):
@@ -424,43 +489,59 @@ class SvmPrimitiveSelector:
         if feature_set not in FEATURE_SETS:
             raise ValueError(f"feature_set must be one of {FEATURE_SETS}, got {feature_set!r}")
         if np.any(model.classes < 0) or np.any(model.classes > layout.none_label):
-            raise ValueError(f"model classes {model.classes.tolist()} are outside the layout's labels 0..{layout.none_label}")
+            raise ValueError(
+                f"model classes {model.classes.tolist()} are outside the layout's labels 0..{layout.none_label}"
+            )
         if not np.any(model.classes < layout.none_label):
             raise ValueError("model never predicts an overtaking class")
         self.model = model
         self.layout = layout
         self.feature_set = feature_set
         self.metadata = dict(metadata or {})
-        self.level = 0
         self._class_tiers = [layout.tiers(k) for k in range(layout.c)]
-        self.label: int | None = None  # label predicted for the last features
-        self.acceleration = 0.0  # [m/s^2] the ego's last commanded acceleration (set by begin)
-        # Predictions of the current replan, keyed by the input bytes: the two nominal-speed passes
-        # (and, on a 3-lane road, the two passing sides) of one replan classify each input once.
-        self._cache: dict[bytes, tuple[int, list[np.ndarray]]] = {}
+        self._memo: dict[bytes, tuple[int, list[np.ndarray]]] = {}  # input bytes -> (label, tiers)
 
     # -- persistence ---------------------------------------------------------------------
     @classmethod
-    def load(cls, path: str | Path | None = None, *, primitives: PrimitiveConfig | None = None,
-             observed_vehicles: int | None = None, max_distance: float | None = None) -> SvmPrimitiveSelector:
-        """Load a model + metadata; ``ValueError`` if they do not match the given planner settings."""
-        import joblib  # a declared dependency; imported here so the maths above stays numpy-only
-
+    def load(
+        cls,
+        path: str | Path | None = None,
+        *,
+        primitives: PrimitiveConfig | None = None,
+        observed_vehicles: int | None = None,
+        max_distance: float | None = None,
+    ) -> SvmPrimitiveSelector:
+        """Load a ``.npz`` model + metadata; ``ValueError`` if the file is not plain arrays (a pickle is
+        refused) or they do not match the given planner settings."""
         path = Path(DEFAULT_MODEL_PATH if path is None else path)
         meta_file = metadata_path(path)
         if not path.is_file() or not meta_file.is_file():
-            raise FileNotFoundError(f"selector model {path} or its metadata {meta_file} is missing "
-                                    "(train one with `python -m benchmarks.svm_dataset train`)")
+            raise FileNotFoundError(
+                f"selector model {path} or its metadata {meta_file} is missing "
+                "(train one with `./run.sh bench-cli svm-train`)"
+            )
+        arrays = load_model_arrays(path)
         meta = json.loads(meta_file.read_text())
         layout = ClassLayout(P=int(meta["P"]), Q=int(meta["Q"]), m=int(meta["m"]))
         if int(meta["c"]) != layout.c or int(meta["N"]) != layout.n_overtaking:
-            raise ValueError(f"selector metadata is inconsistent: N={meta['N']}, c={meta['c']} for P={layout.P}, Q={layout.Q}, m={layout.m}")
+            raise ValueError(
+                f"selector metadata is inconsistent: N={meta['N']}, c={meta['c']} "
+                f"for P={layout.P}, Q={layout.Q}, m={layout.m}"
+            )
         mismatches = []
         if primitives is not None:
-            want = {"P": primitives.P, "Q": primitives.Q, "lateral_span": float(primitives.lateral_span),
-                    "lane_change_length_range": [float(v) for v in primitives.lane_change_length_range]}
-            have = {"P": layout.P, "Q": layout.Q, "lateral_span": float(meta["lateral_span"]),
-                    "lane_change_length_range": [float(v) for v in meta["lane_change_length_range"]]}
+            want = {
+                "P": primitives.P,
+                "Q": primitives.Q,
+                "lateral_span": float(primitives.lateral_span),
+                "lane_change_length_range": [float(v) for v in primitives.lane_change_length_range],
+            }
+            have = {
+                "P": layout.P,
+                "Q": layout.Q,
+                "lateral_span": float(meta["lateral_span"]),
+                "lane_change_length_range": [float(v) for v in meta["lane_change_length_range"]],
+            }
             mismatches += [f"{k}: model {have[k]} != planner {want[k]}" for k in want if have[k] != want[k]]
         if observed_vehicles is not None and int(meta["n"]) != int(observed_vehicles):
             mismatches.append(f"observed vehicles n: model {meta['n']} != planner {observed_vehicles}")
@@ -468,29 +549,36 @@ class SvmPrimitiveSelector:
             mismatches.append(f"observation max_distance: model {meta['max_distance']} != planner {max_distance}")
         if mismatches:
             raise ValueError(f"selector model {path.name} does not match the planner: " + "; ".join(mismatches))
-        model = RbfSvm.from_arrays(joblib.load(path))
+        model = RbfSvm.from_arrays(arrays)
         n_features = feature_count(meta["feature_set"], int(meta["n"]))
         if model.n_features != n_features:
             raise ValueError(f"selector model has {model.n_features} inputs, metadata says {n_features}")
         return cls(model, layout, meta["feature_set"], meta)
 
     def save(self, path: str | Path, metadata: dict[str, Any]) -> None:
-        """Write the model (joblib of arrays) and ``metadata`` (+ the layout) as JSON beside it."""
-        import joblib
-
+        """Write the model (``.npz`` of plain arrays) and ``metadata`` (+ the layout) as JSON beside it."""
         path = Path(path)
+        if path.suffix != ".npz":
+            raise ValueError(f"a selector model is saved as .npz, got {path.name}")
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {**metadata, **self.layout.to_dict(), "feature_set": self.feature_set, "format": MODEL_FORMAT}
-        joblib.dump(self.model.to_arrays(), path, compress=3)
+        save_model_arrays(path, self.model.to_arrays())
         metadata_path(path).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         self.metadata = meta
 
     # -- prediction ----------------------------------------------------------------------
-    def features(self, paper_features: np.ndarray, family: CandidateSet | None) -> np.ndarray:
-        """The classifier input (1, F) for one call."""
+    def features(
+        self, paper_features: np.ndarray, family: CandidateSet | None, acceleration: float = 0.0
+    ) -> np.ndarray:
+        """The classifier input (1, F) for one call (``acceleration``: the ego's last commanded one, ``lanes+a0``)."""
         context = family_context(family) if self.feature_set != "paper" else None
-        return selector_features(paper_features, None if context is None else context[None], self.feature_set,
-                                 float(self.metadata.get("max_distance", 150.0)), self.acceleration)
+        return selector_features(
+            paper_features,
+            None if context is None else context[None],
+            self.feature_set,
+            float(self.metadata.get("max_distance", 150.0)),
+            float(acceleration),
+        )
 
     def tiers_for(self, ranking: np.ndarray) -> list[np.ndarray]:
         """Widening tiers (family indices) for a best-first class ranking (III-C)."""
@@ -500,65 +588,65 @@ class SvmPrimitiveSelector:
             return self._class_tiers[runner_up]
         return self._class_tiers[best]
 
-    def classify(self, x: np.ndarray) -> list[np.ndarray]:
-        """Predict for input x (1, F) and return the tiers of that prediction (cached until :meth:`begin`)."""
+    def classify(self, x: np.ndarray) -> tuple[int, list[np.ndarray]]:
+        """(predicted label, widening tiers) for the classifier input x (1, F)."""
         key = np.asarray(x, dtype=float).tobytes()
-        hit = self._cache.get(key)
+        hit = self._memo.get(key)
         if hit is None:
-            if len(self._cache) >= 16:  # used without begin() (plain PaperPlanner): stay bounded
-                self._cache.clear()
+            if len(self._memo) >= 64:
+                self._memo.clear()
             ranking = self.model.ranking(x)[0]
-            hit = self._cache[key] = (int(ranking[0]), self.tiers_for(ranking))
-        self.label = hit[0]
-        return hit[1]
+            hit = self._memo[key] = (int(ranking[0]), self.tiers_for(ranking))
+        return hit
 
-    def begin(self, acceleration: float = 0.0) -> None:
-        """Start a replan: forget cached predictions and search the predicted class (level 0);
-        ``acceleration`` is the ego's last commanded one (input of the ``lanes+a0`` features)."""
-        self._cache.clear()
-        self.level = 0
-        self.acceleration = float(acceleration)
-
-    @property
-    def levels(self) -> int:
-        """Widening levels of this replan's predictions (the most of any passing side; 0 before a call)."""
-        return max((len(t) for _, t in self._cache.values()), default=0)
-
-    def widen_to(self, level: int) -> None:
-        """Search tier ``level`` on the next calls (0 = predicted class, 1 = + neighbours, 2 = all)."""
-        if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or level < 0:
-            raise ValueError(f"widening level must be an integer >= 0, got {level!r}")
-        self.level = int(level)
-
-    def __call__(self, paper_features: np.ndarray, family: CandidateSet) -> np.ndarray:
-        """Family indices to search (III-C); lane keeping (0) is added by the planner."""
-        tiers = self.classify(self.features(paper_features, family))
-        return tiers[min(self.level, len(tiers) - 1)]
+    def tiers(
+        self, paper_features: np.ndarray, family: CandidateSet, acceleration: float = 0.0
+    ) -> tuple[int, list[np.ndarray]]:
+        """(label, family indices of each widening tier) for one situation (III-B/C); lane keeping
+        (index 0) is added by the planner."""
+        return self.classify(self.features(paper_features, family, acceleration))
 
 
-# --------------------------------------------------------------------------------------------
-# The paper's planner with the learned selector
-# --------------------------------------------------------------------------------------------
+def search_tiers(
+    selector: Any, paper_features: np.ndarray, family: CandidateSet, acceleration: float = 0.0
+) -> tuple[int | None, list[np.ndarray] | None]:
+    """The search tiers of any selector: an :class:`SvmPrimitiveSelector`'s (label, tiers), or for a
+    plain callable ``(features, family) -> indices | None`` one tier and no label (None: search all)."""
+    if isinstance(selector, SvmPrimitiveSelector):
+        return selector.tiers(paper_features, family, acceleration)
+    chosen = selector(paper_features, family)
+    return None, (None if chosen is None else [np.asarray(chosen)])
 
 
-class SvmPaperPlanner(PaperPlanner):
-    """:class:`PaperPlanner` with an :class:`SvmPrimitiveSelector` (the shipped one when ``selector``
-    is None): the predicted class is searched and widened while nothing is feasible (III-B/C).
-    Kept for code written against it; ``PaperPlanner(env)`` is the same planner.
-
-    ``widenings`` counts every widening step of the episode (``last_info["widenings"]``);
-    ``last_info["selector_label"]`` / ``["selector_level"]`` describe the last replan.
-    """
-
-    def __init__(self, env: Any = None, config: PlannerConfig | None = None,
-                 selector: SvmPrimitiveSelector | None = None, model_path: str | Path | None = None) -> None:
-        if selector is not None and not isinstance(selector, SvmPrimitiveSelector):
-            raise TypeError(f"selector must be an SvmPrimitiveSelector, got {type(selector).__name__}")
-        super().__init__(env, config=config, selector="svm" if selector is None else selector,
-                         model_path=model_path if selector is None else None)
-
-
-def make_paper_planner(env: Any = None, model_path: str | Path | None = None,
-                       config: PlannerConfig | None = None) -> SvmPaperPlanner:
-    """The paper's planner with the shipped (or given) SVM selector wired in (sections III-B/C)."""
-    return SvmPaperPlanner(env, config=config, model_path=model_path)
+def load_selector(
+    selector: Any,
+    model_path: str | Path | None,
+    primitives: PrimitiveConfig,
+    observed_vehicles: int,
+    max_distance: float,
+) -> Any:
+    """The planner's selector from its ``selector`` argument: ``"svm"`` loads the (shipped) model
+    checked against the planner, an :class:`SvmPrimitiveSelector` is checked, a callable is kept,
+    None searches every candidate."""
+    if isinstance(selector, str):
+        if selector != "svm":
+            raise ValueError(f"selector must be 'svm', an SvmPrimitiveSelector, a callable or None, got {selector!r}")
+        try:
+            return SvmPrimitiveSelector.load(
+                model_path, primitives=primitives, observed_vehicles=observed_vehicles, max_distance=max_distance
+            )
+        except ValueError as exc:
+            raise ValueError(f"{exc} (selector=None searches all N candidates)") from exc
+    if model_path is not None:
+        raise ValueError("model_path is only used with selector='svm'")
+    if selector is not None and not callable(selector) and not isinstance(selector, SvmPrimitiveSelector):
+        raise TypeError(f"selector must be callable (features, family) -> indices, got {type(selector).__name__}")
+    if isinstance(selector, SvmPrimitiveSelector) and (selector.layout.P, selector.layout.Q) != (
+        primitives.P,
+        primitives.Q,
+    ):
+        raise ValueError(
+            f"selector layout P x Q = {selector.layout.P} x {selector.layout.Q} does not match the "
+            f"planner's {primitives.P} x {primitives.Q} (selector=None searches all)"
+        )
+    return selector

@@ -68,15 +68,15 @@ Frame and units: the road frame of :mod:`overtake_env.features`; SI units (m, s,
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 from functools import lru_cache
-from typing import Sequence
 
 import numpy as np
 import osqp
-from numpy.polynomial import legendre
 import scipy.sparse as sp
+from numpy.polynomial import legendre
 
 from planners.bezier import bezier_derivative_matrix
 from planners.trajectory import TimedTrajectory

@@ -193,7 +193,8 @@ def test_fig1_draws_the_class_the_selector_predicts(tmp_path):
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
 
-    from planners.selector import ClassLayout, RbfSvm, SvmPaperPlanner, SvmPrimitiveSelector
+    from planners import PaperPlanner
+    from planners.selector import ClassLayout, RbfSvm, SvmPrimitiveSelector
 
     # a toy SVM trained around this scene's feature vector: class 0 (family indices 1..10) near it,
     # classes 3 and 5 far from it (three classes: RbfSvm's sklearn export is checked for multi-class)
@@ -208,7 +209,7 @@ def test_fig1_draws_the_class_the_selector_predicts(tmp_path):
     x[30:] -= 30.0
     model = RbfSvm.from_sklearn(make_pipeline(StandardScaler(), SVC(kernel="rbf")).fit(x, y))
     selector = SvmPrimitiveSelector(model, ClassLayout())
-    comp = F.scaling_comparison(factory=lambda env: SvmPaperPlanner(env, selector=selector))
+    comp = F.scaling_comparison(factory=lambda env: PaperPlanner(env, selector=selector))
     assert comp.selector_label == 0
     np.testing.assert_array_equal(comp.predicted_class, np.arange(1, 11))
     members, label = F.candidate_class(comp)

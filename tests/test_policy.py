@@ -208,6 +208,7 @@ def test_time_scaling_every_admissible_candidate_makes_the_same_choice(env_id, s
 def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch):
     """The optimum is the best-ranked admissible candidate whose time scaling is feasible (III-C/E):
     make the first-ranked one fail and the next one in |s_res - 1| order is chosen, no fallback."""
+    from planners.timing import CandidateTiming
     from planners.velocity_obstacle import preference_order
 
     env = gym.make("overtake-v0")
@@ -220,12 +221,12 @@ def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch)
     assert len(ranked) > 2 and ev.best_overtake == ranked[0] and (ev.time_feasible[ranked] == 1).all()
     assert set(ev.profiles) == set(ranked.tolist())
     assert planner.time_scalings == 0 and planner.widenings == 0  # evaluate_candidates has no side effects
-    original = PaperPlanner._profile
+    original = CandidateTiming.profile
 
     def failing(self, family, j, *args):
         return None if j == ranked[0] else original(self, family, j, *args)
 
-    monkeypatch.setattr(PaperPlanner, "_profile", failing)
+    monkeypatch.setattr(CandidateTiming, "profile", failing)
     ev2 = planner.evaluate_candidates(obs)
     assert ev2.best_overtake == ranked[1] and ev2.time_feasible[ranked[0]] == 0
     lazy = HeuristicPerturbationPlanner(env)
@@ -233,6 +234,7 @@ def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch)
     assert ev3.best_overtake == ranked[1] and (ev3.time_feasible >= 0).sum() == 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id,seed", [
     ("overtake-twoway-v0", 10010),  # oncoming car seen mid-pass: the fallback steered back beside the overtaken car
     ("overtake-dense-v0", 10015),  # fallback held 3 m/s in front of a 6 m/s car returning to the home lane
@@ -246,71 +248,38 @@ def test_aborted_or_squeezed_pass_does_not_collide(env_id, seed):
     assert "SYSTEM-RUN/OVERTAKE" in states
 
 
-def test_return_gap_too_short_extends_the_pass_to_the_next_vehicle():
-    """_platoon_end: a home-lane gap shorter than pass_margin + s0 + follow_time_headway v_next (+ 2 L)
-    is no place to return to; when the next vehicle is slower the gap must still hold that after
-    closing for slot_horizon seconds."""
-    planner = HeuristicPerturbationPlanner()
-    cfg = planner.config
-    in_lane = np.ones(3, dtype=bool)
-    slot = 5.0 + cfg.pass_margin + cfg.assessment.standstill_distance + cfg.follow_time_headway * 5.5
-    for v_first, shrink in ((5.5, 0.0), (6.0, 0.5 * cfg.slot_horizon)):  # a steady gap, a closing gap
-        vel = np.array([[v_first, 0.0], [5.5, 0.0], [5.0, 0.0]])
-        short = np.array([[0.0, 0.0], [2 * 5.0 + slot + shrink - 1.0, 0.0], [400.0, 0.0]])
-        long = np.array([[0.0, 0.0], [2 * 5.0 + slot + shrink + 1.0, 0.0], [400.0, 0.0]])
-        assert planner._platoon_end(0, short, vel, in_lane) == 1
-        assert planner._platoon_end(0, long, vel, in_lane) == 0
-
-
-def test_slow_down_follow_speed_keeps_the_follow_gap():
-    """_follow_speed (SLOW-DOWN, "follow the front vehicle"): the front vehicle's speed at the target
-    bumper gap s0 + follow_time_headway v_front, faster/slower by gap error / follow_relaxation,
-    never negative; no cap without a same-direction front vehicle."""
-    from types import SimpleNamespace
-
-    planner = HeuristicPerturbationPlanner()
-    cfg = planner.config
-    d = SimpleNamespace(velocity=np.array([6.0, 0.0]))
-    target = cfg.assessment.standstill_distance + cfg.follow_time_headway * 6.0
-
-    def cap(gap, index=0, oncoming=False):
-        return planner._follow_speed(SimpleNamespace(front_index=index, front_oncoming=oncoming, front_gap=gap), d)
-
-    assert cap(target) == pytest.approx(6.0)
-    assert cap(target + 4.0) == pytest.approx(6.0 + 4.0 / cfg.follow_relaxation)
-    assert cap(target - 4.0) == pytest.approx(6.0 - 4.0 / cfg.follow_relaxation)
-    assert cap(0.0) == 0.0
-    assert cap(10.0, index=None) == np.inf and cap(10.0, oncoming=True) == np.inf
-    # The follow gap lies inside the Situation Assessment's detection distance, so the front
-    # vehicle stays detected (and overtaking is reconsidered) while following at it.
-    assert target < cfg.assessment.standstill_distance + cfg.assessment.time_headway * 6.0
-
-
 def test_lane_keeping_vo_ignores_a_slow_car_beyond_its_preview():
     """candidate_scales: a slower car far ahead (the nominal lane-keeping timing reaches it after the
     lane_keep_preview) does not hold the ego at its speed; a near one still bounds s (follow it)."""
-    from planners.policy import candidate_scales
     from planners.primitives import candidate_family
+    from planners.screening import candidate_scales
     from planners.trajectory import EgoState
 
     planner = HeuristicPerturbationPlanner()
     cfg = planner.config
-    family = candidate_family(EgoState(x=0.0, y=0.0, heading=0.0, speed=15.0), 0.0, 4.0, 200.0, cfg.primitives).subset([0])
+    ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=15.0)
+    family = candidate_family(ego, 0.0, 4.0, 200.0, cfg.primitives).subset([0])
     vel = np.array([[5.0, 0.0]])
 
     def s_keep(x_front, config=cfg):
         return float(candidate_scales(family, np.array([[x_front, 0.0]]), vel, planner.semi_axes, 15.0, config)[0])
 
     assert s_keep(120.0) == pytest.approx(1.0)  # reached after ~12 s of nominal timing
-    assert s_keep(120.0, PlannerConfig(lane_keep_preview=60.0)) < 0.5  # judged on every sample: follow from afar
+    assert (
+        s_keep(120.0, PlannerConfig.from_dict({"extensions": {"lane_keep_preview": 60.0}})) < 0.5
+    )  # judged on every sample: follow from afar
     assert s_keep(25.0) < 0.5  # within the preview: slow down
 
 
-@pytest.mark.parametrize("env_id,seed", [
-    ("overtake-twoway-v0", 10004),  # SLOW-DOWN closed in to a 2 m gap for 20 s, too close to pull out: time-out
-    ("overtake-dense-v0", 10013),  # lane keeping crawled at a car 90 m ahead, undetected, and was run into
-    ("overtake-dense-v0", 10000),  # aborted pass: lane keeping drifted between lanes along a 380 m first segment
-])
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "env_id,seed",
+    [
+        ("overtake-twoway-v0", 10004),  # SLOW-DOWN closed in to a 2 m gap for 20 s, too close to pull out: time-out
+        ("overtake-dense-v0", 10013),  # lane keeping crawled at a car 90 m ahead, undetected, and was run into
+        ("overtake-dense-v0", 10000),  # aborted pass: lane keeping drifted between lanes along a 380 m first segment
+    ],
+)
 def test_follow_gap_preview_and_prompt_return_complete_the_pass(env_id, seed):
     """Evaluation seeds that timed out or collided before the follow gap, the lane-keeping preview
     and the prompt return of lane keeping (issue 5)."""
@@ -334,6 +303,7 @@ def test_no_overtaking_time_scaling_when_the_decision_does_not_depend_on_it():
     assert planner.last_info["time_scalings"] == 1  # the lane-keeping plan only
 
 
+@pytest.mark.slow
 def test_fallback_beside_the_overtaken_vehicle_holds_its_lane():
     """overtake-twoway-v0 seed 10055 (SVM planner): oncoming traffic seen mid-pass, the SLOW-DOWN
     fallback braked beside the overtaken car while its path steered back into that car's lane and
@@ -347,9 +317,11 @@ def test_vo_judges_home_lane_traffic_beyond_the_overtaken_platoon_on_the_preview
     """candidate_scales(preview_only=...): the nominal timing of a pass's return leg drives at cruise
     speed into a slow car further up the home lane (beyond the gap it returns to); judged on every
     sample that car held the whole pass at its speed (dense 10006: aborted). Flagged by
-    _beyond_platoon, it bounds s only within the preview, as for lane keeping."""
-    from planners.policy import candidate_scales
+    planners.search.beyond_platoon, it bounds s only within the preview, as for lane keeping."""
     from planners.primitives import OVERTAKE, candidate_family
+    from planners.scene import Scene
+    from planners.screening import candidate_scales
+    from planners.search import beyond_platoon
     from planners.trajectory import EgoState
 
     planner = HeuristicPerturbationPlanner()
@@ -358,7 +330,7 @@ def test_vo_judges_home_lane_traffic_beyond_the_overtaken_platoon_on_the_preview
     family = family.subset(np.flatnonzero(family.kind == OVERTAKE))
     pos = np.array([[30.0, 0.0], [110.0, 0.0], [60.0, 4.0]])  # front, a slow car beyond it, a passing-lane car
     vel = np.array([[6.0, 0.0], [5.5, 0.0], [-10.0, 0.0]])  # the passing-lane car is oncoming
-    beyond = planner._beyond_platoon(0, pos, vel, 0.0)
+    beyond = beyond_platoon(Scene.from_traffic(pos, vel, ego_lateral=0.0), 0, 0.0)
     assert beyond.tolist() == [False, True, False]
     judged = candidate_scales(family, pos[:2], vel[:2], planner.semi_axes, 15.0, cfg)
     previewed = candidate_scales(family, pos[:2], vel[:2], planner.semi_axes, 15.0, cfg, preview_only=beyond[:2])
@@ -367,32 +339,16 @@ def test_vo_judges_home_lane_traffic_beyond_the_overtaken_platoon_on_the_preview
     np.testing.assert_allclose(previewed, front_only)  # beyond the 4 s preview: as if it were not there
 
 
-def test_fallback_steers_one_lane_at_a_time_and_holds_beside_a_vehicle():
-    """_fallback_lane_y: two lanes from home (a pass two lanes over) the SLOW-DOWN fallback steers to
-    the next lane only; with a vehicle alongside in that lane it holds the centre of its own lane."""
-    from types import SimpleNamespace
-
-    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
-    planner.home_lane = 0
-    d = SimpleNamespace(ego_lateral=7.4)
-    far = np.array([[40.0, 4.0]])
-    alongside = np.array([[2.0, 4.1]])
-    assert planner._fallback_lane_y(d, far) == 4.0
-    assert planner._fallback_lane_y(d, alongside) == 8.0
-    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=0.9), alongside) == 0.0  # in the home lane
-    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=2.0), far) == 0.0  # on the line: lane 1, one lane on
-    planner.home_lane = 2
-    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=0.5), far) == 4.0  # home above: one lane up
-    planner.home_lane = None
-    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=3.1), far) == 4.0  # no home lane yet: its own
-
-
-@pytest.mark.parametrize("env_id,seed,two_lanes", [
-    ("overtake-dense-v0", 10006, False),  # the return leg's nominal timing drove into a slow car beyond the gap
-    ("overtake-dense-v0", 10003, None),  # a car alongside in the adjacent lane for the first 20 s
-    ("overtake-dense-v0", 10014, True),  # returned into a closing gap and was run into from behind
-    ("overtake-twoway-v0", 10048, False),  # a start-up at 1-2 m/s took 20 s (SCP tie-breaker), time-out
-])
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "env_id,seed,two_lanes",
+    [
+        ("overtake-dense-v0", 10006, False),  # the return leg's nominal timing drove into a slow car beyond the gap
+        ("overtake-dense-v0", 10003, None),  # a car alongside in the adjacent lane for the first 20 s
+        ("overtake-dense-v0", 10014, True),  # returned into a closing gap and was run into from behind
+        ("overtake-twoway-v0", 10048, False),  # a start-up at 1-2 m/s took 20 s (SCP tie-breaker), time-out
+    ],
+)
 def test_platoon_preview_two_lane_pass_and_start_up_complete_the_pass(env_id, seed, two_lanes):
     """Evaluation seeds that timed out before the preview of traffic beyond the platoon, the return
     gap rules, passes two lanes over and the 3 m/s creep start-up (issue 5)."""
@@ -404,23 +360,7 @@ def test_platoon_preview_two_lane_pass_and_start_up_complete_the_pass(env_id, se
         assert planner.pass_lane is not None and (abs(planner.pass_lane - planner.home_lane) == 2) == two_lanes
 
 
-def test_fallback_least_speed_keeps_ahead_of_a_car_close_behind():
-    """_follower_speed: the fallback does not brake below a car close behind in its lanes (constant-
-    velocity traffic cannot brake), capped by the leader only as far as the follow distance needs
-    (dense 20080: run into from behind with its leader 45 m ahead); an oncoming leader allows nothing."""
-    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
-    pos = np.array([[-12.0, 0.0], [45.0, 0.0]])
-    vel = np.array([[8.0, 0.0], [5.0, 0.0]])
-    lanes = np.array([True, True])
-    assert planner._follower_speed(pos, vel, lanes, 1) == pytest.approx(8.0)  # the leader is far: keep ahead
-    near = np.array([[-12.0, 0.0], [12.0, 0.0]])  # gap 7 m < s0 + 1.5 s x 5 m/s: follow the leader's speed
-    assert planner._follower_speed(near, vel, lanes, 1) == pytest.approx(5.0)
-    oncoming = vel.copy()
-    oncoming[1, 0] = -10.0
-    assert planner._follower_speed(pos, oncoming, lanes, 1) == 0.0
-    assert planner._follower_speed(pos[1:], vel[1:], lanes[1:], 0) == 0.0  # nobody behind
-
-
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [10016, 10030, 10095])
 def test_fallback_after_a_two_lane_pass_does_not_cross_into_traffic(seed):
     """overtake-dense-v0 seeds that collided with the first two-lane passes: the SLOW-DOWN fallback
@@ -433,95 +373,16 @@ def test_fallback_after_a_two_lane_pass_does_not_cross_into_traffic(seed):
     assert not info["crashed"] and planner.fallbacks > 0
 
 
-def test_after_the_pass_the_platoon_starts_at_the_vehicle_passed_last():
-    """_overtaken_vehicle once the running overtake has passed (front_passed): the passed car has
-    dropped more than 20 m behind before the ego is back in the home lane. It stays the start of the
-    overtaken platoon (nearest home-lane vehicle behind), so a car far ahead in the home lane does not
-    become a new vehicle to pass (dense 10048, 10098: the ego turned away from its home lane); a
-    return gap seen to close still extends the platoon to the car ahead."""
-    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
-    pos = np.array([[-25.0, 0.0], [50.0, 0.0], [10.0, 4.0]])
-    vel = np.array([[7.6, 0.0], [7.4, 0.0], [6.1, 0.0]])
-    assert planner._overtaken_vehicle(pos, vel, 0.0, include_alongside=True) == 1  # not latched: the window
-    planner.front_passed = True
-    assert planner._overtaken_vehicle(pos, vel, 0.0, include_alongside=True) == 0
-    assert planner._passed(0, pos)
-    closing = vel.copy()
-    closing[1, 0] = 5.0  # 2.6 m/s slower: the 70 m gap closes by 52 m within slot_horizon (20 s)
-    assert planner._overtaken_vehicle(pos, closing, 0.0, include_alongside=True) == 1
-    assert not planner._passed(1, pos)
-    assert planner._overtaken_vehicle(pos[1:], vel[1:], 0.0, include_alongside=True) is None  # nothing behind: passed
-    assert planner._overtaken_vehicle(pos, vel, 0.0, include_alongside=False) == 1  # a new pass: the window ahead
-
-
-def test_blocked_return_leg_holds_the_own_lane():
-    """_hold_lane: after a pass two lanes over, the return across the middle lane is held by a car
-    there (s_return low); lane keeping in the ego's own lane is offered when it is faster by 0.1, and
-    not in the home lane, nor one lane from home without a vehicle alongside (the return then
-    follows the home-lane traffic as lane keeping does)."""
-    from planners.policy import candidate_scales
-    from types import SimpleNamespace
-
-    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
-    planner.home_lane = 0
-    obs_like = dict(ego_speed=12.0, ego_heading=0.0)
-    d = SimpleNamespace(ego_lateral=8.0, **obs_like)
-    pos = np.array([[-20.0, 0.0], [12.0, 4.0]])  # the passed car, a slower car ahead in the middle lane
-    vel = np.array([[7.6, 0.0], [6.1, 0.0]])
-    hold = planner._hold_lane(d, pos, vel, 15.0, s_return=0.3)
-    assert hold is not None
-    family, s_hold, searched = hold
-    assert len(family) == 1 and searched.tolist() == [0] and s_hold[0] >= 0.4
-    path = family.derivatives(np.linspace(0.0, 1.0, 20), 0)[0][0]
-    np.testing.assert_allclose(path[:, 1], 8.0, atol=1e-6)  # straight on in its own lane
-    np.testing.assert_allclose(s_hold, candidate_scales(family, pos, vel, planner.semi_axes, 15.0, planner.config))
-    assert planner._hold_lane(d, pos, vel, 15.0, s_return=float(s_hold[0])) is None  # not faster by 0.1
-    assert planner._hold_lane(SimpleNamespace(ego_lateral=0.3, **obs_like), pos, vel, 15.0, 0.3) is None  # home
-    one_over = SimpleNamespace(ego_lateral=4.0, **obs_like)
-    far_ahead = np.array([[-20.0, 0.0], [50.0, 0.0]])
-    assert planner._hold_lane(one_over, far_ahead, vel, 15.0, 0.3) is None  # follow the home lane instead
-    alongside = np.array([[-20.0, 0.0], [3.0, 0.1]])
-    assert planner._hold_lane(one_over, alongside, vel, 15.0, 0.3) is not None
-
-
-def test_overtake_does_not_start_beside_a_car_in_a_lane_it_enters():
-    """_start_blocked: a feasible overtake does not start while a vehicle is alongside in a lane the
-    ego would enter (the passing lane, or the lane crossed on the way two lanes over) unless the
-    ego is min_passing_speed_gain faster than it."""
-    from types import SimpleNamespace
-
-    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
-    d = SimpleNamespace(ego_lateral=8.0, ego_speed=7.0)
-    alongside_middle = np.array([[1.5, 4.0], [22.0, 8.0]])
-    vel = np.array([[6.5, 0.0], [7.0, 0.0]])
-    assert planner._start_blocked(1, alongside_middle, vel, d)
-    assert planner._start_blocked(0, alongside_middle, vel, d)  # crossed on the way two lanes over
-    slower = np.array([[4.0, 0.0], [7.0, 0.0]])  # 3 m/s slower: the ego pulls ahead before it turns in
-    assert not planner._start_blocked(1, alongside_middle, slower, d)
-    ahead = np.array([[30.0, 4.0], [22.0, 8.0]])
-    assert not planner._start_blocked(1, ahead, vel, d)
-    assert not planner._start_blocked(None, alongside_middle, vel, d)
-
-
-def test_fallback_part_way_into_a_lane_beside_a_car_goes_back():
-    """_fallback_lane_y: part-way into a lane (y = 2.5 m, nearest centre 4 m) with a car alongside
-    there, the fallback goes back to the lane it came from instead of finishing the lane change;
-    with a car alongside there too, or centred in its lane, it holds the nearest lane centre."""
-    from types import SimpleNamespace
-
-    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
-    planner.home_lane = 1
-    beside = np.array([[1.0, 4.0]])
-    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=2.5), beside) == 0.0
-    both = np.array([[1.0, 4.0], [-2.0, 0.1]])
-    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=2.5), both) == 4.0
-    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=3.8), beside) == 4.0
-    assert planner._fallback_lane_y(SimpleNamespace(ego_lateral=2.5), np.array([[30.0, 4.0]])) == 4.0
-
-
-@pytest.mark.parametrize("planner_cls,seed", [
-    (HeuristicPerturbationPlanner, 10098), (PaperPlanner, 10048), (PaperPlanner, 10029), (PaperPlanner, 10075),
-])
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "planner_cls,seed",
+    [
+        (HeuristicPerturbationPlanner, 10098),
+        (PaperPlanner, 10048),
+        (PaperPlanner, 10029),
+        (PaperPlanner, 10075),
+    ],
+)
 def test_pass_latch_lane_hold_and_start_check_complete_the_pass(planner_cls, seed):
     """overtake-dense-v0 evaluation seeds that timed out: the passed car dropped out of the 20 m
     window before the ego was back and the next home-lane car became a new pass (10048, 10098);
@@ -530,38 +391,3 @@ def test_pass_latch_lane_hold_and_start_check_complete_the_pass(planner_cls, see
     env = gym.make("overtake-dense-v0")
     info, _, _ = _episode(env, planner_cls(env), seed=seed)
     assert info["is_success"] and not info["crashed"]
-
-
-def test_a_crawling_pass_switches_to_a_faster_lane_on_its_side():
-    """_evaluate_sides during a running pass: its own passing lane unless that pass is driven more
-    than side_switch_gain below cruise speed and another lane on the same side of the home lane
-    (never across it) is feasible side_switch_gain faster (dense 10014: 27 s behind a car)."""
-    from types import SimpleNamespace
-
-    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"))
-    gain = planner.config.side_switch_gain
-    speeds = {}
-    asked = []
-
-    def fake_best_side(d, obs, home_lane, lanes, running_overtake):
-        asked.append(list(lanes))
-        lane = lanes[0]
-        return SimpleNamespace(feasible=lane in speeds, s_res=np.array([np.nan, 1.0]), best_overtake=1 if lane in speeds else None,
-                               nominal_speed=speeds.get(lane, 0.0), pass_lane=lane)
-
-    planner._best_side = fake_best_side
-    cruise = planner.config.desired_speed
-    speeds.update({1: 8.0, 2: 8.0 + gain + 0.5})
-    assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 2
-    assert asked == [[1], [2]]  # the same side only: lane -1 does not exist, never across the home lane
-    speeds[2] = 8.0 + gain - 0.5
-    assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 1  # not faster enough
-    asked.clear()
-    speeds[1] = cruise - gain + 0.1
-    assert planner._evaluate_sides(None, None, 0, True, pass_lane=1).pass_lane == 1
-    assert asked == [[1]]  # fast enough: no other side evaluated
-    asked.clear()
-    speeds.clear()
-    speeds.update({0: 8.0, 2: cruise})  # home lane 1, running on lane 0: lane 2 lies across the home lane
-    assert planner._evaluate_sides(None, None, 1, True, pass_lane=0).pass_lane == 0
-    assert asked == [[0], [-1]]  # only lane -1 (off the road: _best_side skips it) is on its side

@@ -1,5 +1,5 @@
 """Tests of the learned primitive selector (planners.selector, sections III-B/C) and its data set
-(benchmarks.svm_dataset): labels, features, split, model round trip, widening, safety."""
+(planners.selector_training): labels, features, split, model files, widening, safety."""
 
 from __future__ import annotations
 
@@ -11,21 +11,19 @@ import pandas as pd
 import pytest
 
 import overtake_env  # noqa: F401
-import planners.policy as policy
-from benchmarks import svm_dataset
-from planners import HeuristicPerturbationPlanner
-from planners.policy import PlannerConfig
+import planners.search as search
+from planners import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
+from planners import selector_training as svm_dataset
 from planners.primitives import PrimitiveConfig, candidate_family
 from planners.selector import (
     DEFAULT_MODEL_PATH,
     ClassLayout,
     RbfSvm,
-    SvmPaperPlanner,
     SvmPrimitiveSelector,
     family_context,
     feature_count,
     lane_features,
-    make_paper_planner,
+    load_model_arrays,
     optimal_labels,
     overtake_feasible,
 )
@@ -86,7 +84,7 @@ def test_feasibility_rule_and_dataset_row_on_a_hand_built_scenario():
     obs, _ = env.reset(seed=0, options={"scenario": CLEAR})
     planner.predict(obs)
     row = svm_dataset._row(planner, obs, scenario=3, seed=7, env_id="overtake-v0", step=0, replan=0)
-    ev = planner.recorded[0]
+    ev = planner.last_search[1]
     assert [row[f"f{k}"] for k in range(N_FEATURES)] == pytest.approx(obs[:N_FEATURES].astype(float).tolist())
     assert row["front_speed"] == pytest.approx(6.0, abs=0.5) and ev.best_overtake is not None
     s = np.array([[row[f"s{j}"] for j in range(80)]])
@@ -127,7 +125,7 @@ def test_lane_features_match_a_per_vehicle_loop():
         lanes = [round((y[r, i] + ctx[r, 0]) / 4.0) if not empty[r, i] else None for i in range(n)]
         side = round(ctx[r, 1] / 4.0)  # the passing lane, one or two lanes over
 
-        def nearest(lane, sign, rank):
+        def nearest(lane, sign, rank, r=r, lanes=lanes, v0=v0):
             cands = sorted((abs(x[r, i]), i) for i in range(n)
                            if lanes[i] == lane and ((x[r, i] > 0) if sign > 0 else (x[r, i] <= 0)))
             if len(cands) <= rank:
@@ -187,6 +185,23 @@ def test_evaluate_selector_metrics_on_synthetic_rows():
     assert metrics["same_class_widened"] == pytest.approx(1.0)
     assert metrics["widened_rows"] == pytest.approx(2 / 3)  # the class-3 row and the none row widen
     assert metrics["mean_searched"] == pytest.approx((10 + 80 + 80) / 3)
+    # trivial baselines: labels 0, 3, none once each; only the class-3 row is non-trivial (every class
+    # of the class-0 row holds the optimum, a none row is trivial)
+    assert metrics["nontrivial_rows"] == pytest.approx(1 / 3) and metrics["nontrivial_top1"] == 0.0
+    assert metrics["majority_label"] == 0 and metrics["majority_top1"] == pytest.approx(1 / 3)
+    assert metrics["lane_keeping_top1"] == pytest.approx(1 / 3) and metrics["lane_keeping_nontrivial_top1"] == 0.0
+    assert metrics["balanced_top1"] == pytest.approx(1 / 3)
+    with_majority = svm_dataset.evaluate_selector(fixed_selector(0), pd.DataFrame(rows), majority=3)
+    assert with_majority["majority_top1"] == pytest.approx(1 / 3) and with_majority["majority_nontrivial_top1"] == 1.0
+
+
+def test_balanced_accuracy_matches_sklearn():
+    from sklearn.metrics import balanced_accuracy_score
+
+    rng = np.random.default_rng(3)
+    y, pred = rng.integers(0, 5, 300), rng.integers(0, 5, 300)
+    y[:100] = 2  # unbalanced
+    assert svm_dataset.balanced_accuracy(y, pred) == pytest.approx(balanced_accuracy_score(y, pred))
 
 
 # ------------------------------------------------------------------------------ model
@@ -212,7 +227,7 @@ def test_numpy_svm_matches_sklearn_pipeline():
 
 
 def test_model_round_trip_and_metadata_mismatch_raises(tmp_path):
-    path = tmp_path / "sel.joblib"
+    path = tmp_path / "sel.npz"
     fixed_selector(2).save(path, _metadata())
     meta = json.loads(path.with_suffix(".json").read_text())
     assert (meta["N"], meta["c"], meta["m"], meta["P"], meta["Q"]) == (80, 8, 10, 8, 10)
@@ -227,14 +242,68 @@ def test_model_round_trip_and_metadata_mismatch_raises(tmp_path):
     with pytest.raises(ValueError, match="max_distance"):
         SvmPrimitiveSelector.load(path, max_distance=100.0)
     with pytest.raises(ValueError, match="does not match the planner"):
-        SvmPaperPlanner(gym.make("overtake-v0"), config=PlannerConfig(primitives=PrimitiveConfig(P=6, Q=10)), model_path=path)
+        config = PlannerConfig(primitives=PrimitiveConfig(P=6, Q=10))
+        PaperPlanner(gym.make("overtake-v0"), config=config, model_path=path)
     with pytest.raises(FileNotFoundError):
-        SvmPrimitiveSelector.load(tmp_path / "missing.joblib")
+        SvmPrimitiveSelector.load(tmp_path / "missing.npz")
+    with pytest.raises(ValueError, match=".npz"):
+        fixed_selector(2).save(tmp_path / "sel.joblib", _metadata())
+
+
+class _Exploit:
+    """Pickling this runs ``touch <marker>`` when the pickle is loaded."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        import os
+
+        return os.system, (f"touch {self.marker}",)
+
+
+@pytest.mark.parametrize("container", ["pickle", "joblib", "object-npz"])
+def test_a_pickled_model_file_is_refused_without_running_it(tmp_path, container):
+    """A model file is read with numpy.load(allow_pickle=False): a crafted pickle (plain, joblib, or an
+    object array inside an .npz) given as model_path raises a clear ValueError and never executes."""
+    import pickle
+
+    import joblib
+
+    marker = tmp_path / "executed"
+    path = tmp_path / "evil.npz"
+    payload = {"format": "rbf-svm-ovo-arrays/1", "mean": _Exploit(marker)}
+    if container == "pickle":
+        path.write_bytes(pickle.dumps(payload))
+    elif container == "joblib":
+        joblib.dump(payload, path)
+    else:
+        np.savez(path, mean=np.array([_Exploit(marker)], dtype=object))
+    path.with_suffix(".json").write_text(json.dumps(_metadata(P=8, Q=10, m=10, N=80, c=8, feature_set="paper")))
+    with pytest.raises(ValueError, match="pickled models .* are refused"):
+        load_model_arrays(path)
+    with pytest.raises(ValueError, match="pickled models .* are refused"):
+        PaperPlanner(gym.make("overtake-v0"), model_path=path)
+    assert not marker.exists()
+
+
+@pytest.mark.skipif(not DEFAULT_MODEL_PATH.is_file(), reason="shipped model not trained yet")
+def test_shipped_npz_model_predicts_as_the_joblib_model_it_was_converted_from():
+    """tests/data/svm_selector_reference.npz holds the decision values, rankings and predictions of the
+    former pickled model (svm_selector.joblib) on 200 inputs (150 seen by the planner, 50 random): the
+    shipped .npz has the same numbers, so the same predictions."""
+    from pathlib import Path
+
+    ref = np.load(Path(__file__).parent / "data" / "svm_selector_reference.npz", allow_pickle=False)
+    model = SvmPrimitiveSelector.load().model
+    np.testing.assert_array_equal(model.pairwise_decision(ref["inputs"]), ref["decision"])
+    np.testing.assert_array_equal(model.ranking(ref["inputs"]), ref["ranking"])
+    np.testing.assert_array_equal(model.predict(ref["inputs"]), ref["predict"])
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL_PATH.is_file(), reason="shipped model not trained yet")
 def test_shipped_model_matches_the_default_planner():
-    planner = make_paper_planner(gym.make("overtake-v0"))
+    planner = PaperPlanner(gym.make("overtake-v0"))
     meta = planner.selector.metadata
     assert (meta["P"], meta["Q"], meta["n"]) == (8, 10, 6) and DEFAULT_MODEL_PATH.stat().st_size < 5e6
     assert planner.selector.model.n_features == feature_count(meta["feature_set"], 6)
@@ -256,31 +325,26 @@ def test_tiers_widen_class_then_neighbours_then_all():
     assert [t.tolist() for t in none_tiers] == [list(range(51, 61)), list(range(41, 71)), list(range(1, 81))]
 
 
-def _block_lateral(monkeypatch, blocked: set[int]) -> None:
-    """Make every candidate whose lateral index is in ``blocked`` inadmissible (s_res = NaN) in the real VO."""
-    original = policy.candidate_scales
+def _block_lateral(monkeypatch, blocked: set[int], sizes: list | None = None) -> None:
+    """Make every candidate whose lateral index is in ``blocked`` inadmissible (s_res = NaN) in the real
+    VO; ``sizes`` collects the number of overtaking candidates screened per call."""
+    original = search.candidate_scales
 
     def scales(family, *args, **kwargs):
+        if sizes is not None:
+            sizes.append(len(family) - 1)
         s = original(family, *args, **kwargs)
         return np.where(np.isin(family.lateral_index, list(blocked)), np.nan, s)
 
-    monkeypatch.setattr(policy, "candidate_scales", scales)
+    monkeypatch.setattr(search, "candidate_scales", scales)
 
 
 def test_widening_order_and_counter_on_the_real_planner(monkeypatch):
-    _block_lateral(monkeypatch, {2, 3, 4})
+    sizes = []
+    _block_lateral(monkeypatch, {2, 3, 4}, sizes)
     env = gym.make("overtake-v0")
     selector = fixed_selector(3)
-    sizes = []
-    original_call = SvmPrimitiveSelector.__call__
-
-    def spy(self, features, family):
-        out = original_call(self, features, family)
-        sizes.append(len(out))
-        return out
-
-    monkeypatch.setattr(SvmPrimitiveSelector, "__call__", spy)
-    planner = SvmPaperPlanner(env, selector=selector)
+    planner = PaperPlanner(env, selector=selector)
     obs, _ = env.reset(seed=0, options={"scenario": CLEAR})
     planner.predict(obs)
     assert list(dict.fromkeys(sizes)) == [10, 30, 80]  # class 3 -> classes 2..4 -> all N
@@ -294,7 +358,7 @@ def test_widening_order_and_counter_on_the_real_planner(monkeypatch):
 def test_no_widening_when_the_front_vehicle_is_not_slower(monkeypatch):
     _block_lateral(monkeypatch, set(range(8)))
     env = gym.make("overtake-v0")
-    planner = SvmPaperPlanner(env, selector=fixed_selector(3))
+    planner = PaperPlanner(env, selector=fixed_selector(3))
     fast_front = {"ego": {"lane": 1, "x": 60.0, "speed": 14.0}, "vehicles": [{"lane": 1, "x": 95.0, "speed": 15.0}]}
     obs, _ = env.reset(seed=0, options={"scenario": fast_front})
     planner.predict(obs)
@@ -314,7 +378,7 @@ def _episode(env, planner, scenario):
 def test_a_wrong_class_still_yields_a_safe_successful_plan(monkeypatch):
     _block_lateral(monkeypatch, {2, 3, 4})  # the predicted class and its neighbours are never admissible
     env = gym.make("overtake-v0")
-    planner = SvmPaperPlanner(env, selector=fixed_selector(3))
+    planner = PaperPlanner(env, selector=fixed_selector(3))
     info = _episode(env, planner, CLEAR)
     assert info["is_success"] and not info["crashed"] and planner.widenings >= 2
 
@@ -322,7 +386,7 @@ def test_a_wrong_class_still_yields_a_safe_successful_plan(monkeypatch):
 def test_a_wrong_none_prediction_widens_to_all_n_and_finds_the_pass(monkeypatch):
     _block_lateral(monkeypatch, {4, 5, 6})  # the runner-up class of a 'none' prediction and its neighbours are blocked
     env = gym.make("overtake-v0")
-    planner = SvmPaperPlanner(env, selector=fixed_selector(ClassLayout().none_label, other=5))
+    planner = PaperPlanner(env, selector=fixed_selector(ClassLayout().none_label, other=5))
     info = _episode(env, planner, CLEAR)
     assert info["is_success"] and not info["crashed"] and planner.widenings >= 2
 
@@ -330,7 +394,7 @@ def test_a_wrong_none_prediction_widens_to_all_n_and_finds_the_pass(monkeypatch)
 def test_a_wrong_none_prediction_with_nothing_admissible_stays_safe(monkeypatch):
     _block_lateral(monkeypatch, set(range(8)))  # no overtaking candidate is ever admissible
     env = gym.make("overtake-v0", config={"duration": 8.0})
-    planner = SvmPaperPlanner(env, selector=fixed_selector(ClassLayout().none_label, other=5))
+    planner = PaperPlanner(env, selector=fixed_selector(ClassLayout().none_label, other=5))
     info = _episode(env, planner, CLEAR)
     assert not info["crashed"] and not info["is_success"] and planner.widenings > 0
     assert planner.last_info["selector_level"] == 2  # widened to all N before giving up
@@ -340,7 +404,7 @@ def test_a_wrong_none_prediction_with_nothing_admissible_stays_safe(monkeypatch)
 def test_a_wrong_none_prediction_finds_a_pass_in_the_neighbouring_classes(monkeypatch):
     _block_lateral(monkeypatch, {5})  # the runner-up class is blocked, its neighbours are not
     env = gym.make("overtake-v0")
-    planner = SvmPaperPlanner(env, selector=fixed_selector(ClassLayout().none_label, other=5))
+    planner = PaperPlanner(env, selector=fixed_selector(ClassLayout().none_label, other=5))
     info = _episode(env, planner, CLEAR)
     assert info["is_success"] and not info["crashed"] and planner.widenings > 0
 
@@ -358,7 +422,9 @@ def test_paper_planner_loads_the_shipped_selector_by_default():
     with pytest.raises(ValueError, match="selector=None"):
         PaperPlanner(env, config=PlannerConfig(primitives=PrimitiveConfig(P=4, Q=5)))
     with pytest.raises(ValueError, match="not match"):
-        PaperPlanner(env, config=PlannerConfig(primitives=PrimitiveConfig(P=4, Q=5)), selector=SvmPrimitiveSelector.load())
+        PaperPlanner(
+            env, config=PlannerConfig(primitives=PrimitiveConfig(P=4, Q=5)), selector=SvmPrimitiveSelector.load()
+        )
     with pytest.raises(TypeError, match="callable"):
         PaperPlanner(env, selector=3)
     with pytest.raises(ValueError, match="'svm'"):
@@ -367,7 +433,7 @@ def test_paper_planner_loads_the_shipped_selector_by_default():
 
 def test_lanes_a0_features_carry_the_planners_last_acceleration():
     """'lanes+a0' = the lane-sorted features plus the ego's last commanded acceleration (eq. 13's
-    a0), which the planner hands to the selector at the start of every replan (begin)."""
+    a0), which the planner hands to the selector with every call (search_tiers)."""
     from planners.selector import N_LANE_FEATURES, lane_features, selector_features
 
     env = gym.make("overtake-v0")
@@ -391,7 +457,7 @@ def test_lanes_a0_features_carry_the_planners_last_acceleration():
         return original(inputs)
 
     selector.classify = spy
-    planner = SvmPaperPlanner(env, selector=selector)
+    planner = PaperPlanner(env, selector=selector)
     planner.last_action = np.array([1.5, 0.0])
     planner.predict(obs)
     assert seen and set(seen) == {1.5}

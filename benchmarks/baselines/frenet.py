@@ -19,7 +19,7 @@ from benchmarks.baselines.common import (
     checked_context,
     single_observation,
 )
-from planners.policy import ellipse_semi_axes, inside_ellipse
+from planners.geometry import ellipse_semi_axes, inside_ellipse
 from planners.velocity_obstacle import VelocityObstacleConfig
 
 __all__ = [
@@ -121,7 +121,7 @@ class FrenetConfig:
     |jerk s'''| <= max_jerk, just inside nuPlan's bounds (-4.05, 2.40 m/s^2, 4.13 m/s^3).
     Collision (hard): the paper planner's test, the ego centre inside the ellipse enclosing the
     10 x 4 m Minkowski sum of two vehicles, inflated by ``k_sigma`` perception sigmas
-    (``planners.policy.ellipse_semi_axes``, the ellipse of its velocity obstacle), against
+    (``planners.geometry.ellipse_semi_axes``, the ellipse of its velocity obstacle), against
     constant-velocity predictions of the observed traffic, sampled every ``sample_dt`` over
     ``check_horizon`` (candidates continue at their end state after T). Headway (soft, an addition
     to Werling's velocity-keeping mode so that it follows at a distance): ``k_headway`` x the time
@@ -224,7 +224,7 @@ def check_candidates(S: np.ndarray, D: np.ndarray, scene: Scene, t: np.ndarray, 
 
     Returns (first_hit (nl, ns) [s], inf if none; colliding samples (nl, ns); headway cost
     (nl, ns) [m^2 s]). A collision: the ego centre inside a vehicle's collision ellipse
-    (``semi_axes`` [m], :func:`planners.policy.inside_ellipse`). Headway: wherever the two
+    (``semi_axes`` [m], :func:`planners.geometry.inside_ellipse`). Headway: wherever the two
     overlap laterally (|dy| < the lateral semi-axis), the squared shortfall of the centre gap
     below the longitudinal semi-axis + ``time_headway`` x (speed of the one behind), integrated
     over time.

@@ -1,0 +1,183 @@
+"""Configuration of the paper's planner, nested: the paper's parameters (N = P x Q, l, k, the
+bounds, the replan period, the VO) at the top level, the parameters of this implementation's
+extensions in :class:`ExtensionConfig`, and the switches of the situation rules
+(:mod:`planners.rules`) in :class:`RulesConfig`.
+
+``PlannerConfig.from_dict({"extensions": {"pass_margin": 6.0}, "rules": {"hold_lane": False}})``
+builds one from nested dicts; an unknown key raises ``ValueError`` naming it and the allowed keys.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from typing import Any
+
+from planners._config import dataclass_from_dict
+from planners.behaviour import AssessmentConfig
+from planners.primitives import PrimitiveConfig
+from planners.time_scaling import TimeScalingConfig, TimeScalingLimits
+from planners.tracker import TrackerConfig
+from planners.velocity_obstacle import VelocityObstacleConfig
+
+__all__ = ["RULE_PRESETS", "ExtensionConfig", "PlannerConfig", "RulesConfig"]
+
+
+def _check_ranges(owner: object, ranges: tuple[tuple[str, float, float], ...]) -> None:
+    """``ValueError`` naming the field unless each named field is a number in [lo, hi]."""
+    for name, lo, hi in ranges:
+        value = getattr(owner, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+            raise ValueError(f"{type(owner).__name__}.{name} must be a number in [{lo}, {hi}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class RulesConfig:
+    """Switches of the situation rules of :mod:`planners.rules` (True = on); ``paper()`` = all off."""
+
+    platoon_end: bool = True  # pass the whole home-lane platoon up to a return gap the ego fits
+    hold_lane: bool = True  # defer a passed overtake's return while it would cross a lane or a car is alongside
+    side_switch: bool = True  # a running pass crawling below cruise moves to a faster lane on its side
+    start_blocked: bool = True  # do not start a pass while a car not slower than the ego is alongside on the way
+    creep: bool = True  # a start-up from low speed uses a constant-acceleration profile
+    follower_speed: bool = True  # the SLOW-DOWN fallback does not brake below a car close behind
+    fallback_lane: bool = True  # the fallback steers one lane towards home, holding beside a car alongside
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if not isinstance(getattr(self, f.name), bool):
+                raise TypeError(f"RulesConfig.{f.name} must be a bool, got {getattr(self, f.name)!r}")
+
+    @classmethod
+    def paper(cls) -> RulesConfig:
+        """The paper's method alone: every situation rule off."""
+        return cls(**{f.name: False for f in fields(cls)})
+
+    @classmethod
+    def coerce(cls, rules: str | Mapping[str, bool] | RulesConfig) -> RulesConfig:
+        """A preset name (:data:`RULE_PRESETS`), a dict of switches (the rest on) or a RulesConfig."""
+        if isinstance(rules, RulesConfig):
+            return rules
+        if isinstance(rules, str):
+            if rules not in RULE_PRESETS:
+                raise ValueError(f"rules must be one of {sorted(RULE_PRESETS)}, a dict of switches or a RulesConfig, "
+                                 f"got {rules!r}")
+            return RULE_PRESETS[rules]()
+        return dataclass_from_dict(cls, rules)
+
+    def active(self) -> tuple[str, ...]:
+        """Names of the rules that are on."""
+        return tuple(f.name for f in fields(self) if getattr(self, f.name))
+
+
+RULE_PRESETS = {"paper": RulesConfig.paper, "all": RulesConfig}
+"""Rule presets: ``paper`` = the paper's method alone, ``all`` = every situation rule (the default)."""
+
+
+@dataclass(frozen=True)
+class ExtensionConfig:
+    """Parameters of what the paper leaves open (SI units): passing margins, SLOW-DOWN following,
+    the fallback and SYSTEM-STOP thresholds, the previews of the VO and the verification."""
+
+    pass_margin: float = 4.0  # [m] bumper gap ahead of the overtaken vehicle before returning to its lane
+    min_passing_speed_gain: float = 2.5  # [m/s] an overtake must be driven this much faster than the overtaken vehicle
+    running_passing_speed_gain: float = 1.0  # [m/s] the same margin for continuing a running overtake (hysteresis)
+    side_switch_gain: float = 2.0  # [m/s] rule side_switch: this far below cruise, switch to a lane this much faster
+    fallback_deceleration: float = 3.0  # [m/s^2] SLOW-DOWN braking profile when no plan is admissible
+    emergency_ttc: float = 1.5  # [s] below this time to collision with nothing admissible: SYSTEM-STOP
+    creep_speed: float = 3.0  # [m/s] rule creep: below this speed a start-up uses a constant-acceleration profile
+    creep_acceleration: float = 1.5  # [m/s^2] acceleration of that start-up profile
+    plan_check_horizon: float = 3.0  # [s] the time-scaled plan is checked against the traffic this far ahead
+    follow_time_headway: float = 1.5  # [s] SLOW-DOWN follows the front vehicle at s0 + this x its speed (bumper gap)
+    follow_relaxation: float = 2.0  # [s] a gap error closes at gap error / this (relative speed of the follow speed)
+    lane_keep_preview: float = 4.0  # [s] the VO judges the lane-keeping candidate on its samples this far ahead
+    slot_horizon: float = 20.0  # [s] rule platoon_end: a closing return gap must still be long enough this much later
+
+    def __post_init__(self) -> None:
+        _check_ranges(
+            self,
+            (
+                ("pass_margin", 0.0, 100.0),
+                ("min_passing_speed_gain", 0.0, 40.0),
+                ("running_passing_speed_gain", 0.0, 40.0),
+                ("side_switch_gain", 0.0, 40.0),
+                ("fallback_deceleration", 0.1, 20.0),
+                ("emergency_ttc", 0.0, 60.0),
+                ("plan_check_horizon", 0.0, 60.0),
+                ("lane_keep_preview", 0.0, 60.0),
+                ("slot_horizon", 0.0, math.inf),
+                ("follow_time_headway", 0.0, 10.0),
+                ("follow_relaxation", 0.1, 60.0),
+                ("creep_speed", 0.0, 10.0),
+                ("creep_acceleration", 0.1, 10.0),
+            ),
+        )
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of :class:`planners.policy.PaperPlanner` (SI units): the paper's parameters, then
+    ``extensions`` and ``rules``; the component configs are validated by their own classes."""
+
+    desired_speed: float = 15.0  # [m/s] cruise speed (the paper's v_current), the nominal speed of every candidate
+    replan_period: float = 0.3  # [s] how often the modular control replans (tracking runs every step)
+    vo_samples: int = 30  # K samples per candidate for the velocity obstacle (eqs. 2-5)
+    trajectory_samples: int = 120  # samples of the time-parameterised output trajectory
+    overtake_min_scale: float = 0.9  # OVERTAKE is feasible if some overtaking candidate has s_res >= this
+    time_scale_all: bool = False  # time-scale every admissible candidate before choosing (the paper's search, Table I)
+    primitives: PrimitiveConfig = field(default_factory=PrimitiveConfig)  # N = P x Q candidates (III-A)
+    vo: VelocityObstacleConfig = field(
+        default_factory=lambda: VelocityObstacleConfig(s_min=0.0, s_max=1.5, horizon=2.5)
+    )
+    time_scaling: TimeScalingConfig = field(default_factory=TimeScalingConfig)  # l, SCP settings (III-E)
+    limits: TimeScalingLimits = field(
+        default_factory=lambda: TimeScalingLimits(v_max=20.0, ax_max=3.0, ay_max=2.5, alpha_max=1.0)
+    )  # eq. (14)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    assessment: AssessmentConfig = field(default_factory=AssessmentConfig)  # II-B 1)
+    extensions: ExtensionConfig = field(default_factory=ExtensionConfig)
+    rules: RulesConfig = field(default_factory=RulesConfig)
+
+    def __post_init__(self) -> None:
+        _check_ranges(
+            self, (("desired_speed", 0.5, 40.0), ("replan_period", 0.01, 10.0), ("overtake_min_scale", 0.0, 2.0))
+        )
+        if not isinstance(self.time_scale_all, bool):
+            raise TypeError(f"PlannerConfig.time_scale_all must be a bool, got {self.time_scale_all!r}")
+        for name, lo, hi in (("vo_samples", 2, 1000), ("trajectory_samples", 10, 10000)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ValueError(f"PlannerConfig.{name} must be an integer in [{lo}, {hi}], got {value!r}")
+        for name, cls in (("extensions", ExtensionConfig), ("rules", RulesConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise TypeError(
+                    f"PlannerConfig.{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}"
+                )
+
+    @classmethod
+    def from_dict(cls, config: Mapping[str, Any]) -> PlannerConfig:
+        """Build from a nested dict (component configs as dicts too); unknown keys raise ``ValueError``."""
+        if not isinstance(config, Mapping):
+            raise TypeError(f"PlannerConfig.from_dict needs a dict, got {type(config).__name__}")
+        nested = {f.name: f for f in fields(cls)}
+        unknown = set(config) - set(nested)
+        if unknown:
+            raise ValueError(f"unknown PlannerConfig key(s) {sorted(unknown)}; allowed: {sorted(nested)}")
+        default = cls()
+        values = {}
+        for key, value in config.items():
+            current = getattr(default, key)
+            if is_dataclass(current) and isinstance(value, Mapping):
+                value = dataclass_from_dict(type(current), {**_fields_of(current), **value})
+            values[key] = value
+        return replace(default, **values)
+
+    def with_rules(self, rules: str | Mapping[str, bool] | RulesConfig) -> PlannerConfig:
+        """This config with the rule switches ``rules`` (see :meth:`RulesConfig.coerce`)."""
+        return replace(self, rules=RulesConfig.coerce(rules))
+
+
+def _fields_of(obj: Any) -> dict[str, Any]:
+    """The init fields of a dataclass instance as a dict (shallow)."""
+    return {f.name: getattr(obj, f.name) for f in fields(obj) if f.init}

@@ -1,0 +1,89 @@
+"""The Scene: what one replan knows about the road, built once from the observation (Fig. 2's
+world model): the local road frame, the lanes, the traffic in it and pure queries over them.
+
+Frame: x along the road with its origin at the ego (the observation gives only relative traffic
+positions), y across the road, lane ``i`` centred at ``y = LANE_WIDTH * i`` (the env's frame).
+Traffic moves along x at its observed speed (constant-velocity prediction, III-D).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from overtake_env.features import DecodedObservation
+from planners.behaviour import lane_index
+from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, in_lane
+
+__all__ = ["Scene"]
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """The traffic of one observation in the local road frame plus the ego's lane state."""
+
+    position: np.ndarray  # (n, 2) [m] present vehicles: x relative to the ego, y on the road
+    velocity: np.ndarray  # (n, 2) [m/s] along the road (x), 0 across
+    ego_speed: float  # [m/s]
+    ego_lateral: float  # [m] ego y on the road
+    ego_heading: float  # [rad] relative to the road
+    lanes_count: int
+    decoded: DecodedObservation | None = None  # the observation it was built from (slot order, for the assessment)
+    paper_features: np.ndarray | None = None  # the paper's 4n+1 feature vector (III-B), the selector's input
+
+    @classmethod
+    def from_observation(cls, d: DecodedObservation, lanes_count: int, paper_features: np.ndarray) -> Scene:
+        """The Scene of a decoded observation on a road of ``lanes_count`` lanes."""
+        present = d.present
+        position = d.rel_position[present] + np.array([0.0, d.ego_lateral])
+        velocity = np.stack([d.velocity[present], np.zeros(int(present.sum()))], axis=1)
+        return cls(position, velocity, d.ego_speed, d.ego_lateral, d.ego_heading, int(lanes_count), d,
+                   np.asarray(paper_features))
+
+    @classmethod
+    def from_traffic(cls, position: np.ndarray, velocity: np.ndarray, ego_lateral: float, ego_speed: float = 10.0,
+                     ego_heading: float = 0.0, lanes_count: int = 3) -> Scene:
+        """A Scene from traffic arrays in the road frame (``velocity`` (n,) along x, or (n, 2)), e.g. to ask a rule."""
+        position = np.asarray(position, dtype=float).reshape(-1, 2)
+        velocity = np.asarray(velocity, dtype=float)
+        if velocity.ndim == 1:
+            velocity = np.stack([velocity, np.zeros_like(velocity)], axis=1)
+        if velocity.shape != position.shape:
+            raise ValueError(f"velocity must have shape ({len(position)},) or {position.shape}, got {velocity.shape}")
+        return cls(position, velocity, float(ego_speed), float(ego_lateral), float(ego_heading), int(lanes_count))
+
+    @property
+    def ego_lane(self) -> int:
+        """Index of the lane the ego is in (nearest lane centre on the road)."""
+        return int(np.clip(lane_index(self.ego_lateral, LANE_WIDTH), 0, self.lanes_count - 1))
+
+    @staticmethod
+    def lane_y(lane: int) -> float:
+        """Centre [m] of lane ``lane``."""
+        return LANE_WIDTH * float(lane)
+
+    def on_road(self, lane: int) -> bool:
+        """Whether ``lane`` is a lane of this road."""
+        return 0 <= lane < self.lanes_count
+
+    def in_lane(self, y: float) -> np.ndarray:
+        """(n,) the vehicles whose centre lies in the lane centred at ``y``."""
+        return in_lane(self.position, y)
+
+    def home_traffic(self, home_y: float) -> np.ndarray:
+        """(n,) the same-direction vehicles in the home lane (centred at ``home_y``)."""
+        return self.in_lane(home_y) & (self.velocity[:, 0] >= 0.0)
+
+    def nearest_ahead(self, mask: np.ndarray) -> int | None:
+        """Index of the nearest vehicle ahead of the ego (x > 0) among ``mask`` (n,), or None."""
+        ahead = mask & (self.position[:, 0] > 0.0)
+        return int(np.argmin(np.where(ahead, self.position[:, 0], np.inf))) if ahead.any() else None
+
+    def alongside(self, lane: int, margin: float) -> np.ndarray:
+        """(n,) the vehicles alongside the ego (centres within ``L + margin`` along x) in ``lane``."""
+        return self.in_lane(LANE_WIDTH * lane) & (np.abs(self.position[:, 0]) < VEHICLE_LENGTH + margin)
+
+    def passed(self, vehicle: int | None, margin: float) -> bool:
+        """Whether the ego is ``L + margin`` ahead of ``vehicle`` (True when there is none)."""
+        return vehicle is None or float(self.position[vehicle, 0]) < -(VEHICLE_LENGTH + margin)
