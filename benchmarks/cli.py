@@ -37,7 +37,7 @@ import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 DEFAULT_EPISODES = 100
 """Episodes per (policy, env) of the default leaderboard suite (measured: see leaderboard.md)."""
@@ -100,8 +100,14 @@ def _env_config(text: str) -> dict:
     return value
 
 
-def _one_line(text: str) -> str:
+def _one_line(text: Any) -> str:
     return " ".join(str(text).split())
+
+
+def _usage_error(parser: argparse.ArgumentParser, message: Any) -> NoReturn:
+    """A configuration error: one line ``PROG: error: MESSAGE`` on stderr and exit status 2."""
+    print(f"{parser.prog}: error: {_one_line(message)}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 def _check_env_config(parser: argparse.ArgumentParser, policies: Sequence[str], envs: Sequence[str],
@@ -120,7 +126,7 @@ def _check_env_config(parser: argparse.ArgumentParser, policies: Sequence[str], 
         try:
             config = policy_env_config(policy, env_config)
         except (ValueError, TypeError) as exc:
-            parser.error(f"--env-config: {_one_line(exc)}")
+            _usage_error(parser, f"--env-config: {exc}")
         for env_id in envs:
             text = f"{env_id} {json.dumps(config, sort_keys=True, default=str)}"
             if text in seen:
@@ -129,7 +135,7 @@ def _check_env_config(parser: argparse.ArgumentParser, policies: Sequence[str], 
             try:
                 gym.make(env_id, config=config).close()
             except (ValueError, TypeError) as exc:
-                parser.error(f"--env-config on {env_id}: {_one_line(exc)}")
+                _usage_error(parser, f"--env-config on {env_id}: {exc}")
 
 
 def _check_names(parser: argparse.ArgumentParser, policies: Sequence[str], envs: Sequence[str]) -> None:
@@ -139,10 +145,10 @@ def _check_names(parser: argparse.ArgumentParser, policies: Sequence[str], envs:
     known = list_policies()
     for p in policies:
         if p not in known:
-            parser.error(f"unknown policy {p!r}; registered: {', '.join(known)}")
+            _usage_error(parser, f"unknown policy {p!r}; registered: {', '.join(known)}")
     for e in envs:
         if e not in overtake_env.ENV_IDS:
-            parser.error(f"unknown env id {e!r}; expected one of {', '.join(overtake_env.ENV_IDS)}")
+            _usage_error(parser, f"unknown env id {e!r}; expected one of {', '.join(overtake_env.ENV_IDS)}")
 
 
 def _add_suite_arguments(p: argparse.ArgumentParser, episodes: int | None, seed: int | None,
@@ -276,7 +282,7 @@ def _cmd_leaderboard(args: argparse.Namespace, argv: Sequence[str], parser: argp
     envs = args.envs or list(overtake_env.ENV_IDS)
     policies = args.policies or list_policies()
     if args.update_reference and _non_default_suite(args):
-        parser.error(f"--update-reference writes the committed reference, which is the default suite; "
+        _usage_error(parser, f"--update-reference writes the committed reference, which is the default suite; "
                      f"drop {', '.join(_non_default_suite(args))}")
     _check_env_config(parser, policies, envs, args.env_config)
     out: Path = args.out if args.out is not None else _run_dir()
@@ -336,14 +342,14 @@ def _cmd_ci(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argu
     try:
         data = load_thresholds(args.thresholds)
     except ValueError as exc:
-        parser.error(str(exc))
+        _usage_error(parser, exc)
     suite = data.get("suite", {})
     envs = args.envs or suite.get("envs") or list(overtake_env.ENV_IDS)
     table = data.get("policies", {})
     policies = args.policies or [n for n, t in table.items()
                                  if t.get("min_success") is not None or t.get("max_collision") is not None]
     if not policies:
-        parser.error("no policy to check: give --policies or thresholds in the JSON file")
+        _usage_error(parser, "no policy to check: give --policies or thresholds in the JSON file")
     _check_names(parser, policies, envs)
     episodes = args.episodes or int(suite.get("episodes", 5))
     seed = args.seed if args.seed is not None else int(suite.get("seed", 0))

@@ -17,6 +17,7 @@ import pytest
 from scipy import stats
 
 from benchmarks import leaderboard as L
+from benchmarks import metrics as M
 from benchmarks import policies as P
 from benchmarks import runner as R
 from benchmarks.cli import load_thresholds, main
@@ -37,10 +38,11 @@ def _same_row(a: dict, b: dict) -> bool:
 
 def _synthetic_row(policy: str, env_id: str, seed: int, success: bool, collision: bool, t: float,
                    train_seed: int | None = None) -> dict:
-    row = {k: 0.0 for k in R.ROW_FIELDS}
+    row = {k: False if k in M.BOOL_METRICS else 0.0 for k in R.ROW_FIELDS}
     row.update(policy=policy, env_id=env_id, seed=seed, train_seed=train_seed, config_hash="x",
-               outcome="success" if success else "collision",
+               outcome="success" if success else "collision", at_fault_collision=collision,
                success=success, collision=collision, offroad=False, comfortable=success,
+               score=0.9 if success else 0.0,
                time_to_complete_s=t if success else math.nan, min_ttc_s=math.inf if success else 0.0,
                steps=10, version="0", code_hash="x")
     return row
@@ -112,7 +114,9 @@ def test_aggregate_synthetic_rows() -> None:
     text = L.markdown_report(rows, "overtake-bench leaderboard --x", {("ppo", "e"): "no checkpoint"},
                              version="9.9", date="2000-01-01")
     assert "overtake-bench leaderboard --x" in text and "overtake-env 9.9" in text and "2000-01-01" in text
-    assert "| a | e | 10 | - | 0.70 [0.40, 0.89]" in text and "## Training seeds" not in text
+    assert a["score"] == L.mean_interval([0.9] * 7 + [0.0] * 3)  # the score: bootstrap of the mean
+    assert f"| a | e | 10 | - | {a['score'].format(digits=3)} | 0.20 [0.06, 0.51] |" in text  # score, at fault
+    assert "## Training seeds" not in text
     assert "`ppo` on `e`: no checkpoint" in text
 
 
@@ -124,7 +128,7 @@ def test_atomic_write_roundtrip_and_no_temp_files(tmp_path: Path) -> None:
     R.write_rows_atomic(path, rows)
     assert sorted(p.name for p in path.parent.iterdir()) == ["lb.csv"]
     back = R.read_rows(path)
-    assert len(back) == 5 and all(_same_row(x, y) for x, y in zip(rows, back))
+    assert len(back) == 5 and all(_same_row(x, y) for x, y in zip(rows, back, strict=True))
     assert back[1]["min_ttc_s"] == 0.0 and back[0]["min_ttc_s"] == math.inf
     with path.open() as fh:
         assert next(csv.reader(fh)) == R.ROW_FIELDS
@@ -176,11 +180,11 @@ def test_resume_skips_finished_episodes(tmp_path: Path, monkeypatch: pytest.Monk
     first = R.run_suite(["constant-speed"], ["overtake-v0"], 3, csv_path=path, progress=False, log=lambda m: None)
     assert len(calls) == 3 and first.computed == 3 and first.cached == 0
     second = R.run_suite(["constant-speed"], ["overtake-v0"], 5, csv_path=path, progress=False, log=lambda m: None)
-    assert calls[3:] == [10_003, 10_004] and second.cached == 3
+    assert calls[3:] == [30_003, 30_004] and second.cached == 3
     third = R.run_suite(["constant-speed"], ["overtake-v0"], 5, csv_path=path, progress=False, log=lambda m: None)
     assert len(calls) == 5 and third.computed == 0
     assert [r["seed"] for r in third.rows] == R.evaluation_seeds(5)
-    assert all(_same_row(a, b) for a, b in zip(second.rows, third.rows))
+    assert all(_same_row(a, b) for a, b in zip(second.rows, third.rows, strict=True))
     # Another env config is another cache key.
     R.run_suite(["constant-speed"], ["overtake-v0"], 2, env_config={"duration": 20.0}, csv_path=path,
                 progress=False, log=lambda m: None)
@@ -204,10 +208,10 @@ def test_interrupted_suite_keeps_every_finished_episode(tmp_path: Path, monkeypa
     path = tmp_path / "lb.csv"
     with pytest.raises(KeyboardInterrupt):
         R.run_suite(["constant-speed"], ["overtake-v0"], 5, csv_path=path, progress=False, log=lambda m: None)
-    assert [r["seed"] for r in R.read_rows(path)] == [10_000, 10_001]
+    assert [r["seed"] for r in R.read_rows(path)] == [30_000, 30_001]
     assert not [p for p in tmp_path.iterdir() if p.name != "lb.csv"]  # no temp file left behind
     resumed = R.run_suite(["constant-speed"], ["overtake-v0"], 5, csv_path=path, progress=False, log=lambda m: None)
-    assert calls[3:] == [10_002, 10_003, 10_004] and resumed.cached == 2 and resumed.computed == 3
+    assert calls[3:] == [30_002, 30_003, 30_004] and resumed.cached == 2 and resumed.computed == 3
 
 
 def test_suite_checkpoints_the_csv_while_episodes_finish(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -215,7 +219,8 @@ def test_suite_checkpoints_the_csv_while_episodes_finish(tmp_path: Path, monkeyp
     real_write = R.write_rows_atomic
     monkeypatch.setattr(R, "write_rows_atomic", lambda path, rows: saved.append(len(rows)) or real_write(path, rows))
     monkeypatch.setattr(R, "CHECKPOINT_INTERVAL_S", 0.0)  # save after every finished episode
-    R.run_suite(["constant-speed"], ["overtake-v0"], 3, csv_path=tmp_path / "lb.csv", progress=False, log=lambda m: None)
+    R.run_suite(["constant-speed"], ["overtake-v0"], 3, csv_path=tmp_path / "lb.csv", progress=False,
+                log=lambda m: None)
     assert saved == [1, 2, 3]
 
 
@@ -232,12 +237,12 @@ def test_sigterm_raises_interrupted_and_the_cli_exits_143(monkeypatch: pytest.Mo
             time.sleep(1.0)  # the handler runs before this returns
     assert caught.value.signum == signal.SIGTERM and signal.getsignal(signal.SIGTERM) is before
 
-    def terminated(args, rest):  # noqa: ANN001
+    def terminated(args, rest, parser):  # noqa: ANN001
         raise cli.Interrupted(signal.SIGTERM)
 
     monkeypatch.setattr(cli, "_cmd_leaderboard", terminated)
     assert main(["leaderboard", "--policies", "constant-speed", "--episodes", "1"]) == 143
-    monkeypatch.setattr(cli, "_cmd_leaderboard", lambda args, rest: (_ for _ in ()).throw(KeyboardInterrupt()))
+    monkeypatch.setattr(cli, "_cmd_leaderboard", lambda args, rest, parser: (_ for _ in ()).throw(KeyboardInterrupt()))
     assert main(["leaderboard", "--policies", "constant-speed", "--episodes", "1"]) == 130
 
 
@@ -259,34 +264,26 @@ def test_worker_cache_keeps_the_latest_groups_and_closes_the_rest(monkeypatch: p
     cache: OrderedDict = OrderedDict()
     env_ids = ["overtake-v0", "overtake-dense-v0", "overtake-v0", "overtake-twoway-v0"]
     for i, env_id in enumerate(env_ids):
-        assert R.run_task(R.EpisodeTask("constant-speed", env_id, 10_000 + i), cache, cache_size=2) == {"seed": 10_000 + i}
+        task = R.EpisodeTask("constant-speed", env_id, 10_000 + i)
+        assert R.run_task(task, cache, cache_size=2) == {"seed": 10_000 + i}
     # overtake-v0 was reused (no second env), and it was used more recently than dense, so dense went
     assert made == ["overtake-v0", "overtake-dense-v0", "overtake-twoway-v0"] and closed == ["overtake-dense-v0"]
     assert [k[1] for k in cache] == ["overtake-v0", "overtake-twoway-v0"]
 
 
-def test_evaluation_seeds_are_disjoint_from_training() -> None:
-    seeds = R.evaluation_seeds(100, seed=3)
-    assert seeds[0] == 10_003 and len(seeds) == 100 and min(seeds) >= R.TRAINING_SEED_LIMIT
-    for bad in ((0, 0), (5, -1), (2.5, 0)):
+def test_evaluation_seeds_of_the_splits_are_disjoint_from_training_and_each_other() -> None:
+    test = R.evaluation_seeds(100, seed=3)  # the test split by default
+    assert test[0] == 30_003 and len(test) == 100 and min(test) >= R.TRAINING_SEED_LIMIT
+    tuning = R.evaluation_seeds(100, seed=3, split="tuning")
+    assert tuning[0] == 10_003 and not set(tuning) & set(test)
+    assert {R.split_of_seed(s) for s in test} == {"test"} and {R.split_of_seed(s) for s in tuning} == {"tuning"}
+    assert R.split_of_seed(25_000) is None and R.split_of_seed(9_999) is None  # retired, training
+    assert R.evaluation_seeds(1, seed=R.SPLIT_SIZE - 1) == [39_999]
+    for bad in ((0, 0), (5, -1), (2.5, 0), (2, R.SPLIT_SIZE - 1)):
         with pytest.raises(ValueError):
             R.evaluation_seeds(*bad)  # type: ignore[arg-type]
-
-
-def test_episode_metrics_comfort_and_outcome() -> None:
-    base = {"acceleration": 0.0, "lateral_acceleration": 0.0, "yaw_rate": 0.0, "jerk": 0.0, "speed": 10.0,
-            "min_ttc": math.inf, "crashed": False, "offroad": False, "is_success": False, "time": 0.1, "progress": 1.0}
-    infos = [dict(base), dict(base, acceleration=2.5), dict(base, jerk=-4.2), dict(base, yaw_rate=0.5, min_ttc=3.0),
-             dict(base, is_success=True, time=0.4, progress=6.0)]
-    m = R.episode_metrics(infos, [0.1] * 5, [0.001, 0.002, 0.003, 0.004, 0.1])
-    assert m["comfort_fraction"] == pytest.approx(3 / 5) and not m["comfortable"]
-    assert m["outcome"] == "success" and m["time_to_complete_s"] == 0.4 and m["min_ttc_s"] == 3.0
-    assert m["max_abs_jerk_mps3"] == 4.2 and m["planning_time_median_s"] == 0.003 and m["steps"] == 5
-    assert math.isnan(m["fallbacks"])
-    crashed = R.episode_metrics([dict(base, crashed=True)], [-2.0], [0.0], fallbacks=2)
-    assert crashed["outcome"] == "collision" and crashed["collision"] and crashed["fallbacks"] == 2.0
-    with pytest.raises(ValueError, match="one entry per step"):
-        R.episode_metrics(infos, [0.0], [0.0])
+    with pytest.raises(ValueError, match="split must be one of"):
+        R.evaluation_seeds(1, split="val")
 
 
 # --------------------------------------------------------------------------- backends
@@ -294,13 +291,14 @@ def test_episode_metrics_comfort_and_outcome() -> None:
 def test_local_pool_equals_serial() -> None:
     # more (policy, env) groups than a worker caches, interleaved, so envs and policies are evicted
     # and rebuilt: every episode must still equal the serial run's
-    groups = [(p, e) for e in ("overtake-v0", "overtake-dense-v0", "overtake-twoway-v0") for p in ("constant-speed", "idm-mobil")]
+    groups = [(p, e) for e in ("overtake-v0", "overtake-dense-v0", "overtake-twoway-v0")
+              for p in ("constant-speed", "idm-mobil")]
     assert len(groups) > R.WORKER_CACHE_SIZE
     tasks = [R.EpisodeTask(p, e, s) for s in R.evaluation_seeds(2) for p, e in groups]
     serial = R.run_episodes(tasks, workers=1, progress=False)
     pooled = R.run_episodes(tasks, workers=2, progress=False)
     assert [r["seed"] for r in pooled] == [t.seed for t in tasks]
-    assert all(_same_row(a, b) for a, b in zip(serial, pooled))
+    assert all(_same_row(a, b) for a, b in zip(serial, pooled, strict=True))
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (`pip install -e '.[ray]'`)")
@@ -314,7 +312,7 @@ def test_ray_backend_equals_local() -> None:
         remote = R.run_episodes(tasks, backend="ray", workers=2, progress=False)
     finally:
         ray.shutdown()
-    assert all(_same_row(a, b) for a, b in zip(local, remote))
+    assert all(_same_row(a, b) for a, b in zip(local, remote, strict=True))
 
 
 def test_ray_init_joins_the_cluster_of_ray_address_else_starts_a_local_one() -> None:
@@ -358,7 +356,8 @@ def test_missing_checkpoint_names_file_and_training_command(tmp_path: Path, monk
     message = str(err.value)
     assert str(tmp_path / "sac-overtake-slowdown-v0-seed0.zip") in message
     assert "python -m benchmarks.train --algo sac --env overtake-slowdown-v0" in message
-    assert P.train_command("ppo", "overtake-v0", 2) == "python -m benchmarks.train --algo ppo --env overtake-v0 --steps 300000 --seed 2"
+    assert P.train_command("ppo", "overtake-v0", 2) == ("python -m benchmarks.train --algo ppo --env overtake-v0 "
+                                                        "--steps 300000 --seed 2")
     with pytest.raises(ValueError, match="unknown RL algorithm"):
         P.train_command("a2c", "overtake-v0")
     assert P.policy_availability("sac", "overtake-slowdown-v0") == message
@@ -393,7 +392,8 @@ def test_rl_checkpoint_loads_and_runs(tmp_path: Path, monkeypatch: pytest.Monkey
     assert row["policy"] == "ppo" and row["steps"] >= 1 and row["train_seed"] is None
     # A second training seed: both are found, each loads its own file, a suite runs both.
     (tmp_path / "ppo-overtake-v0-seed10.zip").write_bytes((tmp_path / "ppo-overtake-v0-seed2.zip").read_bytes())
-    assert P.policy_train_seeds("ppo", "overtake-v0") == [2, 10] and P.policy_train_seeds("frenet", "overtake-v0") is None
+    assert P.policy_train_seeds("ppo", "overtake-v0") == [2, 10]
+    assert P.policy_train_seeds("frenet", "overtake-v0") is None
     assert P.make_policy("ppo", "overtake-v0", train_seed=10).path.name == "ppo-overtake-v0-seed10.zip"
     with pytest.raises(P.PolicyUnavailable, match=r"training seed 3: .*present: \[2, 10\].*--steps 300000 --seed 3"):
         P.make_policy("ppo", "overtake-v0", train_seed=3)
@@ -457,10 +457,10 @@ def test_trained_rows_pool_every_training_seed(tmp_path: Path, fake_trained_poli
     run = dict(env_config=config, csv_path=path, progress=False, log=lambda m: None)
     first = R.run_suite(["fake-rl-test", "constant-speed"], ["overtake-v0"], 2, **run)
     # Every training seed plays the same evaluation seeds; the baseline has no training seed.
-    assert sorted(played) == [(t, s) for t in (-1, 0, 1, 2) for s in (10_000, 10_001)]
+    assert sorted(played) == [(t, s) for t in (-1, 0, 1, 2) for s in (30_000, 30_001)]
     assert sorted(built) == [0, 1, 2]
     rl = [r for r in first.rows if r["policy"] == "fake-rl-test"]
-    assert [(r["train_seed"], r["seed"]) for r in rl] == [(t, s) for t in (0, 1, 2) for s in (10_000, 10_001)]
+    assert [(r["train_seed"], r["seed"]) for r in rl] == [(t, s) for t in (0, 1, 2) for s in (30_000, 30_001)]
     assert all(r["fallbacks"] == r["train_seed"] for r in rl), "a row was played by another seed's agent"
     assert all(r["train_seed"] is None for r in first.rows if r["policy"] == "constant-speed")
     with path.open() as fh:
@@ -470,7 +470,8 @@ def test_trained_rows_pool_every_training_seed(tmp_path: Path, fake_trained_poli
     # The row pools all seed x episode results.
     agg = L.aggregate(first.rows)
     e = agg[("fake-rl-test", "overtake-v0")]
-    assert e["episodes"].n == 6 and e["train_seeds"].n == 3 and agg[("constant-speed", "overtake-v0")]["train_seeds"].n == 0
+    assert e["episodes"].n == 6 and e["train_seeds"].n == 3
+    assert agg[("constant-speed", "overtake-v0")]["train_seeds"].n == 0
     assert e["fallbacks"].value == pytest.approx(1.0)  # mean of 0, 0, 1, 1, 2, 2
     assert e["success"].value == pytest.approx(sum(r["success"] for r in rl) / 6)
     per_seed = L.aggregate(first.rows, by_train_seed=True)
@@ -483,16 +484,18 @@ def test_trained_rows_pool_every_training_seed(tmp_path: Path, fake_trained_poli
     # Resume: the cache key has the training seed; a new checkpoint runs only its own episodes.
     played.clear()
     again = R.run_suite(["fake-rl-test", "constant-speed"], ["overtake-v0"], 2, **run)
-    assert played == [] and again.cached == 8 and all(_same_row(a, b) for a, b in zip(first.rows, again.rows))
+    assert played == [] and again.cached == 8
+    assert all(_same_row(a, b) for a, b in zip(first.rows, again.rows, strict=True))
     present.append(5)
     fourth = R.run_suite(["fake-rl-test"], ["overtake-v0"], 2, **run)
-    assert sorted(played) == [(5, 10_000), (5, 10_001)] and fourth.computed == 2 and fourth.cached == 6
+    assert sorted(played) == [(5, 30_000), (5, 30_001)] and fourth.computed == 2 and fourth.cached == 6
     assert len(R.read_rows(path)) == 10
 
     # --train-seeds restricts; one seed is flagged in the report with the command to train more.
     played.clear()
     notes: list[str] = []
-    only = R.run_suite(["fake-rl-test", "constant-speed"], ["overtake-v0"], 2, train_seeds=[1, 7], **dict(run, log=notes.append))
+    only = R.run_suite(["fake-rl-test", "constant-speed"], ["overtake-v0"], 2, train_seeds=[1, 7],
+                       **dict(run, log=notes.append))
     assert played == [] and {r["train_seed"] for r in only.rows if r["policy"] == "fake-rl-test"} == {1}
     assert any("[7] not present" in n for n in notes)
     md = L.markdown_report(only.rows, "cmd", version="0", date="d")
@@ -512,21 +515,24 @@ def test_trained_rows_pool_every_training_seed(tmp_path: Path, fake_trained_poli
 def test_legacy_csv_without_train_seed(tmp_path: Path, fake_trained_policy) -> None:
     # A CSV written before the train_seed column: baseline rows are reused, trained rows (which
     # checkpoint played them is unknown) are dropped and recomputed per training seed.
-    rows = [_synthetic_row("constant-speed", "overtake-v0", 10_000, False, True, 0.0),
-            _synthetic_row("fake-rl-test", "overtake-v0", 10_000, True, False, 1.0)]
+    rows = [_synthetic_row("constant-speed", "overtake-v0", 30_000, False, True, 0.0),
+            _synthetic_row("fake-rl-test", "overtake-v0", 30_000, True, False, 1.0)]
     rows[0]["config_hash"] = R.config_hash(P.policy_env_config("constant-speed"))
     rows[0]["code_hash"] = P.policy_code_hash("constant-speed", "overtake-v0")
     path = tmp_path / "old.csv"
     with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=[f for f in R.ROW_FIELDS if f != "train_seed"], extrasaction="ignore")
+        old_columns = [f for f in R.ROW_FIELDS if f not in ("train_seed", "score", *M.COMFORT_FIELDS)]
+        writer = csv.DictWriter(fh, fieldnames=old_columns, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
     assert [r["train_seed"] for r in R.read_rows(path)] == [None, None]
     notes: list[str] = []
     result = R.run_suite(["constant-speed", "fake-rl-test"], ["overtake-v0"], 1, csv_path=path, progress=False,
                          log=notes.append)
-    assert result.cached == 1 and result.computed == 3
+    # the baseline row lacks the columns added since (score, comfort, ...): recomputed as well
+    assert result.cached == 0 and result.computed == 4
     assert any("dropping 1 rows of fake-rl-test" in n for n in notes)
+    assert any("recomputing 1 cached episodes of constant-speed" in n for n in notes)
     assert sorted((r["policy"], r["train_seed"] if r["train_seed"] is not None else -1) for r in R.read_rows(path)) == [
         ("constant-speed", -1), ("fake-rl-test", 0), ("fake-rl-test", 1), ("fake-rl-test", 2)]
 
@@ -580,17 +586,22 @@ def test_files_fingerprint_sees_bytes_names_and_missing_files(tmp_path: Path) ->
     assert P.files_fingerprint(["pkg", "pkg/a.py"], root=tmp_path) == base  # a file listed twice counts once
     assert P.files_fingerprint(["pkg", "extra.pkl"], root=tmp_path) != base  # a missing file is part of it
     (tmp_path / "extra.pkl").write_bytes(b"")
-    assert P.files_fingerprint(["pkg", "extra.pkl"], root=tmp_path) not in (base, P.files_fingerprint(["pkg", "nope"], root=tmp_path))
+    empty = P.files_fingerprint(["pkg", "extra.pkl"], root=tmp_path)
+    assert empty not in (base, P.files_fingerprint(["pkg", "nope"], root=tmp_path))
     assert P.files_fingerprint(["pkg"], extra={"torch": "1"}, root=tmp_path) != P.files_fingerprint(
         ["pkg"], extra={"torch": "2"}, root=tmp_path)
 
 
 def test_policy_code_hash_of_the_registered_policies() -> None:
     h = P.policy_code_hash
-    # constant-speed and IDM+MOBIL share their module; Frenet also hashes the planner files of its
-    # collision ellipse; the two planners share planners/; each checkpoint differs.
-    assert h("constant-speed", "overtake-v0") == h("idm-mobil", "overtake-dense-v0") != h("frenet", "overtake-v0")
+    # The baselines share their package (whose Frenet lattice imports the planner's ellipse), the
+    # two planners planners/; each checkpoint differs.
+    assert h("constant-speed", "overtake-v0") == h("idm-mobil", "overtake-dense-v0") == h("frenet", "overtake-v0")
     assert h("paper", "overtake-v0") == h("heuristic", "overtake-v0") != h("frenet", "overtake-v0")
+    baseline_files = {p.relative_to(P.REPO_ROOT).as_posix() for p in P._baseline_sources("overtake-v0", None)}
+    assert {"benchmarks/baselines/frenet.py", "overtake_env/env.py"} <= baseline_files
+    assert not any(f.startswith("benchmarks/baselines") for f in
+                   (p.relative_to(P.REPO_ROOT).as_posix() for p in P._planner_sources("overtake-v0", None)))
     seeds = P.policy_train_seeds("ppo", "overtake-v0")
     if len(seeds) >= 2:
         assert h("ppo", "overtake-v0", seeds[0]) != h("ppo", "overtake-v0", seeds[1])
@@ -619,7 +630,7 @@ def test_changed_policy_code_recomputes_cached_rows(tmp_path: Path, monkeypatch:
         source.write_text("GAIN = 2\n")  # the policy's code changed: only its rows are recomputed
         calls.clear()
         third = R.run_suite(["code-test", "constant-speed"], ["overtake-v0"], 2, **run)
-        assert third.computed == 2 and third.cached == 2 and calls == [10_000, 10_001]
+        assert third.computed == 2 and third.cached == 2 and calls == [30_000, 30_001]
         assert any("recomputing 2 cached episodes of code-test" in n for n in notes)
         assert {r["code_hash"] for r in R.read_rows(path) if r["policy"] == "code-test"} == {
             P.policy_code_hash("code-test", "overtake-v0")}
@@ -636,21 +647,108 @@ def test_changed_policy_code_recomputes_cached_rows(tmp_path: Path, monkeypatch:
 
 # --------------------------------------------------------------------------- CLI
 
-def test_cli_leaderboard_writes_csv_md_png(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    argv = ["leaderboard", "--policies", "constant-speed,idm-mobil", "--envs", "overtake-v0", "--episodes", "2",
-            "--workers", "1", "--out", str(tmp_path), "--no-progress"]
-    assert main(argv) == 0
-    rows = R.read_rows(tmp_path / "leaderboard.csv")
+def _cells(md: str, heading: str) -> list[dict[str, str]]:
+    """The rows of the Markdown table under ``## heading`` as header -> cell."""
+    lines = md.split(f"## {heading}", 1)[1].strip().splitlines()
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = []
+    for line in lines[2:]:
+        if not line.startswith("|"):
+            break
+        rows.append(dict(zip(header, (c.strip() for c in line.strip("|").split("|")), strict=True)))
+    return rows
+
+
+def test_cli_leaderboard_run_folder_reference_check_and_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # the default run folder is runs/leaderboard/<UTC time>/ below the working folder
+    suite = ["leaderboard", "--policies", "constant-speed,idm-mobil", "--envs", "overtake-v0", "--episodes", "2",
+             "--workers", "1", "--no-progress"]
+    reference = tmp_path / "ref" / "leaderboard.csv"
+    assert main([*suite, "--reference", str(reference)]) == 1  # no reference: not reproduced
+    out = capsys.readouterr().out
+    assert "is missing or empty: nothing to compare" in out
+    (run,) = (tmp_path / "runs" / "leaderboard").iterdir()
+    rows = R.read_rows(run / "leaderboard.csv")
     assert len(rows) == 4 and {r["policy"] for r in rows} == {"constant-speed", "idm-mobil"}
-    md = (tmp_path / "leaderboard.md").read_text()
+    assert {r["seed"] for r in rows} == {30_000, 30_001}  # the test split
+    md = (run / "leaderboard.md").read_text()
     import overtake_env
 
-    assert "overtake-bench leaderboard --policies constant-speed,idm-mobil" in md
+    assert "overtake-bench leaderboard --policies constant-speed,idm-mobil" in md and "Rows: 4 computed, 0 from" in md
     assert f"overtake-env {overtake_env.__version__}" in md and "| constant-speed | overtake-v0 | 2 |" in md
-    png = (tmp_path / "leaderboard.png").read_bytes()
-    assert png[:8] == b"\x89PNG\r\n\x1a\n"
-    assert main(argv) == 0  # resumed: nothing recomputed
-    assert "0 episodes run, 4 from cache" in capsys.readouterr().out
+    assert (run / "leaderboard.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    reference.parent.mkdir()
+    reference.write_bytes((run / "leaderboard.csv").read_bytes())
+    resumed = [*suite, "--out", str(run), "--reference", str(reference)]
+    assert main(resumed) == 0  # resumed from the cache, equal to the reference
+    out = capsys.readouterr().out
+    assert "0 episodes run, 4 from cache" in out and "reference reproduced: all 4 rows equal" in out
+    assert "Rows: 0 computed, 4 from the cache." in (run / "leaderboard.md").read_text()
+
+    changed = R.read_rows(reference)
+    changed[0]["steps"] += 1
+    R.write_rows_atomic(reference, changed)
+    assert main(resumed) == 1
+    out = capsys.readouterr().out
+    assert "DIFF " in out and "steps" in out and "reference NOT reproduced: 1 of 4 compared rows differ" in out
+    assert main([*suite, "--split", "tuning", "--reference", str(reference)]) == 1  # other seeds: not in it
+    assert "4 of 4 rows of this run are not in the reference" in capsys.readouterr().out
+
+    with pytest.raises(SystemExit) as exit_info:
+        main([*suite, "--update-reference"])  # never for a quick run
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "--update-reference writes the committed reference" in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_leaderboard_update_reference_writes_the_reference_folder(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    import overtake_env
+    from benchmarks import cli
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cli, "DEFAULT_EPISODES", 2)  # a small stand-in for the default suite
+    monkeypatch.setattr(P, "list_policies", lambda: ["constant-speed"])
+    monkeypatch.setattr(overtake_env, "ENV_IDS", {"overtake-v0": overtake_env.ENV_IDS["overtake-v0"]})
+    reference = tmp_path / "results" / "leaderboard.csv"
+    argv = ["leaderboard", "--workers", "1", "--no-progress", "--reference", str(reference)]
+    assert main([*argv, "--update-reference"]) == 0
+    written = sorted(p.name for p in reference.parent.iterdir())
+    assert written == ["leaderboard.csv", "leaderboard.md", "leaderboard.png"]
+    assert len(R.read_rows(reference)) == 2
+    assert main(argv) == 0 and "reference reproduced: all 2 rows" in capsys.readouterr().out
+
+
+def test_two_episode_leaderboard_prints_no_interval_outside_its_metric_range(tmp_path: Path) -> None:
+    argv = ["leaderboard", "--policies", "constant-speed,idm-mobil", "--envs", "overtake-v0,overtake-twoway-v0",
+            "--episodes", "2", "--workers", "1", "--out", str(tmp_path), "--no-progress", "--reference",
+            str(tmp_path / "none.csv")]
+    main(argv)
+    rows = R.read_rows(tmp_path / "leaderboard.csv")
+    for entry in L.aggregate(rows).values():
+        for metric, e in entry.items():
+            low, high = L.METRIC_RANGES.get(metric, (-math.inf, math.inf))
+            for x in (e.value, e.low, e.high):
+                assert math.isnan(x) or low <= x <= high, (metric, e)
+    md = (tmp_path / "leaderboard.md").read_text()
+    unit = {label for key, label, _, _ in (*L.MAIN_COLUMNS, *L.COMFORT_COLUMNS)
+            if L.METRIC_RANGES.get(key) == L.UNIT_INTERVAL}
+    non_negative = {label for key, label, _, _ in (*L.MAIN_COLUMNS, *L.COMFORT_COLUMNS, *L.DETAIL_COLUMNS)
+                    if L.METRIC_RANGES.get(key) == L.NON_NEGATIVE}
+    checked = 0
+    for heading in ("Ranking (all envs pooled)", "Results per env (ranked by score)", "Comfort (nuPlan's six metrics)",
+                    "Details"):
+        for row in _cells(md, heading):
+            for label, cell in row.items():
+                if cell == "-" or not (label in unit or label in non_negative):
+                    continue
+                numbers = [float(x) for x in cell.replace("[", " ").replace("]", " ").replace(",", " ").split()]
+                assert all(x >= 0 for x in numbers), (heading, label, cell)
+                assert label not in unit or all(x <= 1 for x in numbers), (heading, label, cell)
+                checked += 1
+    assert checked > 50
 
 
 def test_cli_ci_thresholds(tmp_path: Path) -> None:
@@ -702,3 +800,24 @@ def test_cli_rejects_unknown_names() -> None:
 
     assert build_parser().parse_args(["leaderboard", "--train-seeds", "2,0,2"]).train_seeds == [0, 2]
     assert build_parser().parse_args(["ci"]).train_seeds is None
+
+
+@pytest.mark.parametrize(("config", "named"), [
+    ('{"foo": 1}', "'foo'"),
+    ('{"observation": {"type": "kinematics", "vehicles_cnt": 3}}', "vehicles_cnt"),
+    ('{"duration": -1}', "duration"),
+    ('{"action": {"type": "discrete_meta"}}', "needs action config"),
+])
+@pytest.mark.parametrize("command", ["leaderboard", "ci"])
+def test_cli_env_config_errors_are_one_line_usage_errors_before_any_episode(
+        config: str, named: str, command: str, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_suite(*args, **kwargs):  # noqa: ANN002, ANN003
+        raise AssertionError("a suite ran despite the bad config")
+
+    monkeypatch.setattr(R, "run_suite", no_suite)
+    with pytest.raises(SystemExit) as exit_info:
+        main([command, "--policies", "ppo" if "action" in config else "constant-speed", "--episodes", "1",
+              "--env-config", config])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("overtake-bench: error: --env-config") and named in err[0], err
