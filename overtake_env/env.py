@@ -28,6 +28,7 @@ from overtake_env.road import (
     PaintedVehicle,
     ReactiveRoad,
     TrafficVehicle,
+    axis_road_network,
     painted,
     vehicle_box,
     vehicle_class,
@@ -342,15 +343,12 @@ class OvertakeEnv(AbstractEnv):
         if traffic_cls is not None:
             _check_one_way(spec)
         self.scenario = spec
-        road_cls = EgoRoad if traffic_cls is None else ReactiveRoad
-        self.road = road_cls(
-            network=RoadNetwork.straight_road_network(
-                cfg["lanes_count"], length=cfg["road_length"],
-                speed_limit=30 if traffic_cls is None else None,  # None: IDM's target is the scenario speed
-            ),
-            np_random=self.np_random,
-            record_history=cfg["show_trajectories"],
-        )
+        if traffic_cls is None:
+            road_cls = EgoRoad
+            network = RoadNetwork.straight_road_network(cfg["lanes_count"], length=cfg["road_length"], speed_limit=30)
+        else:  # no speed limit: IDM's target speed is the scenario speed
+            road_cls, network = ReactiveRoad, axis_road_network(cfg["lanes_count"], cfg["road_length"], None)
+        self.road = road_cls(network=network, np_random=self.np_random, record_history=cfg["show_trajectories"])
         lane_y = lambda lane: LANE_WIDTH * lane  # noqa: E731 (straight road: lane centre line)
         ego_cls = self.action_type.vehicle_class
         if self.config["action"]["type"] == "discrete_meta":

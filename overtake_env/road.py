@@ -20,9 +20,10 @@ import functools
 import importlib
 from dataclasses import dataclass
 
+import numpy as np
 from highway_env import utils
 from highway_env.road.lane import AbstractLane, StraightLane
-from highway_env.road.road import LaneIndex, Road
+from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -128,6 +129,38 @@ def find_ego_collision(vehicles: list[Vehicle], dt: float) -> EgoCollision:
         return EgoCollision(ahead, vehicle_box(ego, dt), vehicle_box(traffic[ahead], dt))
     nearest = min(range(len(traffic)), key=lambda i: float(((traffic[i].position - ego.position) ** 2).sum()))
     return EgoCollision(nearest, vehicle_box(ego), vehicle_box(traffic[nearest]))
+
+
+class AxisLane(StraightLane):
+    """A StraightLane along +x: ``local_coordinates`` without the two dot products (same numbers)."""
+
+    def local_coordinates(self, position: np.ndarray) -> tuple[float, float]:
+        return float(position[0] - self.start[0]), float(position[1] - self.start[1])
+
+
+class AxisRoadNetwork(RoadNetwork):
+    """One road "0" -> "1" of parallel :class:`AxisLane` lanes: the closest lane is the one with the
+    nearest centre line (highway-env's ``distance_with_heading`` adds the same longitudinal and heading
+    terms for every lane), found without a pass over every lane's geometry."""
+
+    def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> LaneIndex:
+        y = float(position[1])
+        offsets = [abs(y - lane_y) for lane_y in self._lane_y]
+        return ("0", "1", offsets.index(min(offsets)))
+
+
+def axis_road_network(lanes: int, length: float, speed_limit: float | None) -> AxisRoadNetwork:
+    """highway-env's ``straight_road_network(lanes, length=length, speed_limit=speed_limit)`` built
+    from :class:`AxisLane` lanes."""
+    net = RoadNetwork.straight_road_network(lanes, length=length, speed_limit=speed_limit, net=AxisRoadNetwork())
+    road = net.graph["0"]["1"]
+    for i, lane in enumerate(road):
+        if not np.array_equal(lane.direction, [1.0, 0.0]):
+            raise ValueError(f"lane {i} does not run along +x: {lane.direction}")
+        road[i] = AxisLane(lane.start, lane.end, lane.width, lane.line_types, lane.forbidden, lane.speed_limit,
+                           lane.priority)
+    net._lane_y = [float(lane.start[1]) for lane in road]
+    return net
 
 
 class EgoRoad(Road):

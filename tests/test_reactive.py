@@ -12,7 +12,7 @@ from highway_env.vehicle.behavior import IDMVehicle
 import overtake_env
 from overtake_env.collisions import CollisionType, classify_collision
 from overtake_env.env import LANE_WIDTH
-from overtake_env.road import ReactiveRoad, vehicle_box
+from overtake_env.road import ReactiveRoad, axis_road_network, vehicle_box
 
 CONSTANT_IDS = ("overtake-v0", "overtake-slowdown-v0", "overtake-dense-v0", "overtake-twoway-v0")
 REACTIVE_IDS = ("overtake-reactive-v0", "overtake-dense-reactive-v0")
@@ -197,3 +197,16 @@ def test_vehicle_box_is_highway_env_polygon():
     vehicle = env.unwrapped.road.vehicles[1]
     corners = vehicle_box(vehicle).corners()
     np.testing.assert_allclose(np.sort(corners, axis=0), np.sort(vehicle.polygon()[:4], axis=0), atol=1e-9)
+
+
+def test_axis_lanes_and_closest_lane_equal_highway_env():
+    rng = np.random.default_rng(2)
+    reference = RoadNetwork.straight_road_network(3, length=2000.0, speed_limit=None)
+    fast = axis_road_network(3, 2000.0, None)
+    for _ in range(3000):
+        position = np.array([rng.uniform(-50, 2050), rng.uniform(-4, 12)])
+        heading = rng.normal(0, 0.5)
+        assert fast.get_closest_lane_index(position, heading) == reference.get_closest_lane_index(position, heading)
+        lane_id = int(rng.integers(0, 3))
+        expected = reference.graph["0"]["1"][lane_id].local_coordinates(position)
+        assert fast.graph["0"]["1"][lane_id].local_coordinates(position) == pytest.approx(expected, abs=1e-12)
