@@ -3,7 +3,10 @@
 # project installed from pyproject.toml under the exact pins of constraints.txt (torch is the
 # CPU wheel, never a CUDA download). Re-installs only when pyproject.toml/constraints.txt change.
 #
-#   ./run.sh leaderboard [options]   the main job: every policy x every env -> results/
+#   ./run.sh leaderboard [options]   the main job: every policy x every env on the test seeds ->
+#                                    runs/leaderboard/<UTC time>/ (untracked), then a check against
+#                                    the committed results/leaderboard.csv (exit status 0 iff it
+#                                    reproduced); --update-reference rewrites results/
 #   ./run.sh test [pytest args]      the test suite (fast by default; -m slow for the slow ones)
 #   ./run.sh bench <name> [args]     a benchmark script: env_speed, planner_speed, ...
 #   ./run.sh bench-cli <args>        any overtake-bench subcommand (train, reproduce, table1, ...)

@@ -7,9 +7,9 @@ Intervals (``confidence`` = 0.95 by default), each clipped to its metric's range
 * rates (the boolean metrics: success, collision, at-fault collision, comfortable, ...): Wilson
   score interval ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)``;
 * continuous metrics (score, its parts, times, speeds, comfort extremes, ...): mean with a
-  percentile-bootstrap interval (:data:`BOOTSTRAP_RESAMPLES` resamples from a fixed seed, so a
-  report is reproducible) over the episodes where the metric is defined (``time_to_complete_s``
-  over successful episodes only);
+  percentile-bootstrap interval (:data:`BOOTSTRAP_RESAMPLES` resamples of the episodes from a
+  fixed seed, so a report is reproducible), each mean over the episodes where the metric is
+  defined (``time_to_complete_s`` over successful episodes only);
 * ``min_ttc_s``: median with a percentile-bootstrap interval (it is inf for episodes where no
   vehicle ever closed in, which a mean cannot carry).
 
@@ -22,6 +22,7 @@ runs; the report therefore also gives the per-seed breakdown and flags rows with
 
 from __future__ import annotations
 
+import functools
 import math
 import platform
 from collections.abc import Iterable, Sequence
@@ -71,6 +72,7 @@ __all__ = [
     "comparison_report",
     "bootstrap_interval",
     "markdown_report",
+    "bootstrap_means",
     "mean_interval",
     "plot_scores",
     "t_interval",
@@ -108,6 +110,7 @@ class Estimate:
         return f"{f(self.value)} [{f(self.low)}, {f(self.high)}]"
 
 
+@functools.lru_cache(maxsize=16)
 def _z(confidence: float) -> float:
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
@@ -164,11 +167,43 @@ def bootstrap_interval(values: Iterable[float], statistic: Any = np.median, conf
     return Estimate(value, float(low), float(high), n)
 
 
+def bootstrap_means(values: np.ndarray, confidence: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES,
+                    seed: int = BOOTSTRAP_SEED) -> list[Estimate]:
+    """Per column of ``values`` (episodes x metrics; NaN / inf: undefined in that episode): the mean of
+    the finite values with a percentile-bootstrap interval. Every resample draws episodes with
+    replacement (the same draws for all columns) and takes each column's mean over the drawn episodes
+    where it is defined; no interval below 2 finite values."""
+    x = np.asarray(values, dtype=float)
+    x = x.reshape(len(x), -1) if x.size else x.reshape(0, max(x.shape[1:] or (1,)))
+    finite = np.isfinite(x)
+    n = len(x)
+    defined = finite.sum(axis=0)
+    with np.errstate(invalid="ignore"):
+        point = np.where(finite, x, 0.0).sum(axis=0) / defined
+    if n < 2 or not (defined >= 2).any():
+        return [Estimate(float(v) if d else math.nan, math.nan, math.nan, int(d)) for v, d in zip(point, defined,
+                                                                                                   strict=True)]
+    draws = np.random.default_rng(seed).integers(0, n, size=(resamples, n), dtype=np.int32)
+    draws += n * np.arange(resamples, dtype=np.int32)[:, None]
+    counts = np.bincount(draws.ravel(), minlength=resamples * n).reshape(resamples, n).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        boot = (counts @ np.where(finite, x, 0.0)) / (counts @ finite.astype(float))
+    alpha = (1.0 - confidence) / 2.0
+    out = []
+    for j, d in enumerate(defined):
+        if d < 2:
+            out.append(Estimate(float(point[j]) if d else math.nan, math.nan, math.nan, int(d)))
+            continue
+        low, high = np.nanquantile(boot[:, j], [alpha, 1.0 - alpha], method="inverted_cdf")
+        out.append(Estimate(float(point[j]), float(low), float(high), int(d)))
+    return out
+
+
 def mean_interval(values: Iterable[float], confidence: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES,
                   seed: int = BOOTSTRAP_SEED) -> Estimate:
-    """Mean of the finite values (NaN and inf dropped) with a percentile-bootstrap interval."""
-    x = np.asarray(list(values), dtype=float)
-    return bootstrap_interval(x[np.isfinite(x)], np.mean, confidence, resamples, seed)
+    """Mean of the finite values (NaN and inf: undefined) with a percentile-bootstrap interval
+    (:func:`bootstrap_means` of one column)."""
+    return bootstrap_means(np.asarray(list(values), dtype=float)[:, None], confidence, resamples, seed)[0]
 
 
 def _count(n: int) -> Estimate:
@@ -202,8 +237,8 @@ def aggregate(rows: Sequence[dict[str, Any]], confidence: float = 0.95,
             flags = [bool(r[metric]) for r in group if r.get(metric) is not None]
             low, high = wilson_interval(sum(flags), len(flags), confidence)
             entry[metric] = Estimate(sum(flags) / len(flags) if flags else math.nan, low, high, len(flags))
-        for metric in MEAN_METRICS:
-            entry[metric] = mean_interval(_values(group, metric), confidence)
+        matrix = np.array([_values(group, metric) for metric in MEAN_METRICS]).T
+        entry.update(zip(MEAN_METRICS, bootstrap_means(matrix, confidence), strict=True))
         for metric in MEDIAN_METRICS:
             entry[metric] = bootstrap_interval(_values(group, metric), np.median, confidence)
         out[key] = {m: e.clipped(METRIC_RANGES.get(m, (-math.inf, math.inf))) for m, e in entry.items()}
@@ -383,10 +418,12 @@ def _skipped_lines(skipped: dict[tuple[str, str], str] | None) -> list[str]:
 def markdown_report(rows: Sequence[dict[str, Any]], command: str, skipped: dict[tuple[str, str], str] | None = None,
                     confidence: float = 0.95, version: str | None = None, date: str | None = None,
                     csv_name: str = "leaderboard.csv", plot_name: str | None = "leaderboard.png",
-                    computed: int | None = None, cached: int | None = None) -> str:
+                    computed: int | None = None, cached: int | None = None,
+                    agg: dict[tuple, dict[str, Estimate]] | None = None) -> str:
     """The leaderboard as Markdown: provenance, the ranking by score, the score parts, comfort and
-    detail tables, the per-training-seed breakdown, skipped policies."""
-    agg = aggregate(rows, confidence)
+    detail tables, the per-training-seed breakdown, skipped policies (``agg``: :func:`aggregate`
+    of ``rows``, computed when not given)."""
+    agg = aggregate(rows, confidence) if agg is None else agg
     order = ranking(agg)
     if version is None:
         import overtake_env
@@ -430,7 +467,8 @@ PLOT_DPI = 120
 FACET_COLUMNS = 3
 
 
-def plot_scores(rows: Sequence[dict[str, Any]], path: str | Path, confidence: float = 0.95) -> Path:
+def plot_scores(rows: Sequence[dict[str, Any]], path: str | Path, confidence: float = 0.95,
+                agg: dict[tuple, dict[str, Estimate]] | None = None) -> Path:
     """One panel per env: every policy's mean score as a bar with its bootstrap interval, in the
     same order and colour in every panel (so no policy hides behind another). Agg backend, fixed DPI."""
     import matplotlib
@@ -438,7 +476,7 @@ def plot_scores(rows: Sequence[dict[str, Any]], path: str | Path, confidence: fl
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    agg = aggregate(rows, confidence)
+    agg = aggregate(rows, confidence) if agg is None else agg
     policies = list(dict.fromkeys(r["policy"] for r in rows))
     envs = list(dict.fromkeys(r["env_id"] for r in rows))
     ncols = min(FACET_COLUMNS, len(envs))
@@ -484,9 +522,10 @@ def write_report(rows: Sequence[dict[str, Any]], out_dir: str | Path, command: s
     atomically (:func:`benchmarks.results_io.write_atomic`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    png = plot_scores(rows, out / f"{stem}.png", confidence) if rows else None
+    agg = aggregate(rows, confidence)
+    png = plot_scores(rows, out / f"{stem}.png", confidence, agg) if rows else None
     text = markdown_report(rows, command, skipped, confidence, csv_name=f"{stem}.csv",
-                           plot_name=png.name if png else None, computed=computed, cached=cached)
+                           plot_name=png.name if png else None, computed=computed, cached=cached, agg=agg)
     write_atomic(out / f"{stem}.md", lambda fh: fh.write(text))
     paths = {"md": out / f"{stem}.md"}
     if png:

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.runner import image_format, write_atomic
+from benchmarks.results_io import image_format, write_atomic
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_LOGS = REPO_ROOT / "results" / "models" / "logs"
