@@ -27,7 +27,7 @@ harness wires :func:`main`) writes, on the fixed explicit scenarios below (ego 1
   jumps, outcomes), with the command that produced it.
 
 The planner is ``planners.PaperPlanner`` (the SVM-selector planner) when its model
-``planners/data/svm_selector.joblib`` is installed and loads, else ``planners.PaperPlanner``
+``planners/data/svm_selector.npz`` is installed and loads, else ``planners.PaperPlanner``
 searching all N candidates; ``figures.json`` and the Fig. 1 title say which. PNGs are written with
 a fixed DPI and without the Software tag and the MP4s with bit-exact encoder flags, so a rerun of
 the same code is byte-identical and a diff shows a real change.
@@ -53,7 +53,7 @@ import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = REPO_ROOT / "results" / "figures"
-SELECTOR_PATH = REPO_ROOT / "planners" / "data" / "svm_selector.joblib"
+SELECTOR_PATH = REPO_ROOT / "planners" / "data" / "svm_selector.npz"
 COMMAND = "python -m benchmarks.figures --out results/figures"
 
 FIGURE_SIGMA = 0.3

@@ -256,18 +256,8 @@ def _evaluate_side(ctx: SearchContext, pass_lane: int) -> CandidateEvaluation:
     if not (ctx.time_scale_unneeded or overtake_wanted(ctx, front)):
         ranking = ranking[:0]  # the decision does not depend on it: no SCP solve (time_feasible stays -1)
     time_feasible, profiles, best_overtake = _time_scale_ranked(ctx, family, ranking, s_res, v_nom)
-    return CandidateEvaluation(
-        family=family,
-        searched=searched,
-        s_res=s_res,
-        nominal_speed=v_nom,
-        best_overtake=best_overtake,
-        front=front,
-        assessment=ctx.assessment,
-        pass_lane=pass_lane,
-        time_feasible=time_feasible,
-        profiles=profiles,
-    )
+    return CandidateEvaluation(family, searched, s_res, v_nom, best_overtake, front, ctx.assessment, pass_lane,
+                               time_feasible, profiles)
 
 
 def _time_scale_ranked(

@@ -203,8 +203,10 @@ def _rollout_star(args: tuple) -> tuple[list[dict], dict]:
 
 
 def generate_dataset(scenarios: int = 680, seed: int = 0, stride: int = 3, max_states: int = 40,
-                     test_fraction: float = 0.2, m: int = 10, workers: int = 1, progress: bool = True) -> tuple[Any, list[dict]]:
-    """The labelled data set (pandas DataFrame, one row per sampled replan) and per-episode outcomes; deterministic for a seed."""
+                     test_fraction: float = 0.2, m: int = 10, workers: int = 1, progress: bool = True
+                     ) -> tuple[Any, list[dict]]:
+    """The labelled data set (pandas DataFrame, one row per sampled replan) and per-episode outcomes;
+    deterministic for a seed."""
     import pandas as pd
 
     from planners.config import PlannerConfig
@@ -227,8 +229,12 @@ def generate_dataset(scenarios: int = 680, seed: int = 0, stride: int = 3, max_s
             rows.extend(r)
             episodes.append(ep)
             if progress and (k + 1) % 20 == 0:
-                print(f"[selector_training] {k + 1}/{scenarios} scenarios, {len(rows)} rows, {time.perf_counter() - start:.0f} s",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"[selector_training] {k + 1}/{scenarios} scenarios, {len(rows)} rows, "
+                    f"{time.perf_counter() - start:.0f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
     finally:
         if pool:
             pool.close()
@@ -247,7 +253,8 @@ def generate_dataset(scenarios: int = 680, seed: int = 0, stride: int = 3, max_s
 
 
 def data_hash(df: Any) -> str:
-    """sha256 (16 hex) of the content that training uses (features, per-candidate columns, seeds), file-format independent."""
+    """sha256 (16 hex) of the content that training uses (features, per-candidate columns, seeds),
+    file-format independent."""
     cols = [c for c in df.columns if c[0] in "fcso" and c[1:].isdigit() or c.startswith("ctx")] + ["seed", "split"]
     h = hashlib.sha256()
     for c in sorted(cols):
@@ -287,16 +294,25 @@ def main_generate(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     start = time.perf_counter()
     revision = planner_revision()
-    df, episodes = generate_dataset(args.scenarios, args.seed, args.stride, args.max_states,
-                                    args.test_fraction, args.m, args.workers)
+    df, episodes = generate_dataset(
+        args.scenarios, args.seed, args.stride, args.max_states, args.test_fraction, args.m, args.workers
+    )
     write_dataset(df, args.out)
-    meta = {"command": "python -m planners.selector_training " + " ".join(sys.argv[1:] if argv is None else argv),
-            "scenarios": args.scenarios, "seed": args.seed, "stride": args.stride, "max_states": args.max_states,
-            "test_fraction": args.test_fraction, "rows": len(df), "data_hash": data_hash(df), "version": _version(),
-            "planner_revision": revision,
-            "seconds": round(time.perf_counter() - start, 1),
-            "heuristic_success_rate": float(np.mean([e["success"] for e in episodes])),
-            "label_counts": {str(k): int(v) for k, v in df["label"].value_counts().sort_index().items()}}
+    meta = {
+        "command": "python -m planners.selector_training " + " ".join(sys.argv[1:] if argv is None else argv),
+        "scenarios": args.scenarios,
+        "seed": args.seed,
+        "stride": args.stride,
+        "max_states": args.max_states,
+        "test_fraction": args.test_fraction,
+        "rows": len(df),
+        "data_hash": data_hash(df),
+        "version": _version(),
+        "planner_revision": revision,
+        "seconds": round(time.perf_counter() - start, 1),
+        "heuristic_success_rate": float(np.mean([e["success"] for e in episodes])),
+        "label_counts": {str(k): int(v) for k, v in df["label"].value_counts().sort_index().items()},
+    }
     args.out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
     print(json.dumps(meta, indent=2))
     return 0
@@ -359,18 +375,27 @@ def balanced_accuracy(y: np.ndarray, pred: np.ndarray) -> float:
     return float(np.mean([np.mean(pred[y == label] == label) for label in labels])) if len(labels) else float("nan")
 
 
-def baseline_scores(y: np.ndarray, pred: np.ndarray, nontrivial: np.ndarray, majority: int, none_label: int
-                    ) -> dict[str, float]:
+def baseline_scores(
+    y: np.ndarray, pred: np.ndarray, nontrivial: np.ndarray, majority: int, none_label: int
+) -> dict[str, float]:
     """The model's top-1 beside the trivial predictors (issue 18): the training split's majority class
     and always lane keeping (``none``), on all rows, balanced over labels and on the non-trivial rows
     (those where not every class is equivalent, :func:`class_equivalence`)."""
+
     def top1(p: np.ndarray, rows: np.ndarray) -> float:
         return float(np.mean(p[rows] == y[rows])) if rows.any() else float("nan")
 
     every = np.ones(len(y), dtype=bool)
-    out = {"majority_label": int(majority), "nontrivial_rows": float(np.mean(nontrivial)) if len(y) else float("nan"),
-           "balanced_top1": balanced_accuracy(y, pred)}
-    for name, p in (("model", pred), ("majority", np.full(len(y), majority)), ("lane_keeping", np.full(len(y), none_label))):
+    out = {
+        "majority_label": int(majority),
+        "nontrivial_rows": float(np.mean(nontrivial)) if len(y) else float("nan"),
+        "balanced_top1": balanced_accuracy(y, pred),
+    }
+    for name, p in (
+        ("model", pred),
+        ("majority", np.full(len(y), majority)),
+        ("lane_keeping", np.full(len(y), none_label)),
+    ):
         prefix = "" if name == "model" else f"{name}_"
         if name != "model":
             out[f"{prefix}top1"] = top1(p, every)
@@ -391,7 +416,9 @@ def evaluate_selector(selector: Any, df: Any, majority: int | None = None) -> di
     y = optimal_labels(s, ok, layout)
     ranking = selector.model.ranking(x)
     pred = ranking[:, 0]
-    opt = np.where(y == layout.none_label, np.nan, np.take_along_axis(s, np.maximum(df["best"].to_numpy(), 0)[:, None], 1)[:, 0])
+    opt = np.where(
+        y == layout.none_label, np.nan, np.take_along_axis(s, np.maximum(df["best"].to_numpy(), 0)[:, None], 1)[:, 0]
+    )
     in_class = np.zeros(len(df), dtype=bool)
     widened = np.zeros(len(df), dtype=bool)
     same_class = np.zeros(len(df), dtype=bool)
@@ -405,8 +432,9 @@ def evaluate_selector(selector: Any, df: Any, majority: int | None = None) -> di
         chosen, level = searched_outcome(s[r], ok[r], tiers)
         levels[r] = level
         searched[r] = len(tiers[level])
-        widened[r] = (y[r] == layout.none_label and chosen < 0) or (chosen >= 0 and y[r] != layout.none_label
-                                                                  and abs(s[r, chosen] - opt[r]) <= SCORE_TOLERANCE)
+        widened[r] = (y[r] == layout.none_label and chosen < 0) or (
+            chosen >= 0 and y[r] != layout.none_label and abs(s[r, chosen] - opt[r]) <= SCORE_TOLERANCE
+        )
         same_class[r] = layout.class_of(chosen) == y[r]
     feasible = y != layout.none_label
     nontrivial = ~class_equivalence(s, ok, y, opt, layout).all(axis=1)
@@ -428,8 +456,9 @@ def evaluate_selector(selector: Any, df: Any, majority: int | None = None) -> di
     }
 
 
-def fit_selector(df_train: Any, layout: Any, feature_set: str, n: int, grid: dict | None = None,
-                 folds: int = 5, n_jobs: int = 2) -> tuple[Any, dict]:
+def fit_selector(
+    df_train: Any, layout: Any, feature_set: str, n: int, grid: dict | None = None, folds: int = 5, n_jobs: int = 2
+) -> tuple[Any, dict]:
     """GridSearchCV (grouped by scenario) of Pipeline(StandardScaler, SVC-RBF) on the training rows (III-B)."""
     from sklearn.model_selection import GridSearchCV, GroupKFold
     from sklearn.pipeline import Pipeline
@@ -446,8 +475,11 @@ def fit_selector(df_train: Any, layout: Any, feature_set: str, n: int, grid: dic
     search = GridSearchCV(pipe, grid, cv=GroupKFold(n_splits=folds), n_jobs=n_jobs, scoring="accuracy")
     search.fit(x, y, groups=df_train["seed"].to_numpy())
     model = RbfSvm.from_sklearn(search.best_estimator_)
-    info = {"best_params": {k: (v if isinstance(v, str) else float(v)) for k, v in search.best_params_.items()},
-            "cv_accuracy": float(search.best_score_), "support_vectors": int(model.support_vectors.shape[0])}
+    info = {
+        "best_params": {k: (v if isinstance(v, str) else float(v)) for k, v in search.best_params_.items()},
+        "cv_accuracy": float(search.best_score_),
+        "support_vectors": int(model.support_vectors.shape[0]),
+    }
     return SvmPrimitiveSelector(model, layout, feature_set), info | {"pipeline": search.best_estimator_}
 
 
@@ -462,9 +494,15 @@ def _prediction_time(selector: Any, x: np.ndarray, repeats: int = 2000) -> float
     return float(np.median(times))
 
 
-def train_selector(data: Path = DEFAULT_DATA, model_out: Path | None = None, report: Path | None = DEFAULT_REPORT,
-                   configs: Sequence[tuple[str, int]] = DEFAULT_CONFIGS,
-                   ship: tuple[str, int] | None = None, n_jobs: int = 2, command: str = "") -> dict:
+def train_selector(
+    data: Path = DEFAULT_DATA,
+    model_out: Path | None = None,
+    report: Path | None = DEFAULT_REPORT,
+    configs: Sequence[tuple[str, int]] = DEFAULT_CONFIGS,
+    ship: tuple[str, int] | None = None,
+    n_jobs: int = 2,
+    command: str = "",
+) -> dict:
     """Fit each (feature set, m) config on the training split, evaluate on the test split, ship one (III-B).
 
     The shipped config is ``ship`` or, by default, the highest cross-validated accuracy on the
@@ -494,32 +532,68 @@ def train_selector(data: Path = DEFAULT_DATA, model_out: Path | None = None, rep
         x_test = design(test, feature_set, n)
         sk_pred = info.pop("pipeline").predict(x_test)
         agree = float(np.mean(sk_pred == selector.model.predict(x_test)))
-        results.append({"feature_set": feature_set, "m": m, "c": layout.c, **info, "fit_seconds": round(fit_s, 1),
-                        "test": metrics, "train_top1": train_metrics["top1"], "numpy_sklearn_agreement": agree,
-                        "predict_seconds": _prediction_time(selector, x_test), "selector": selector})
-        print(f"[selector_training] {feature_set} m={m}: cv {info['cv_accuracy']:.3f} test top1 {metrics['top1']:.3f} "
-              f"eq {metrics['equivalence_class']:.3f} ({fit_s:.0f} s)", file=sys.stderr, flush=True)
+        results.append(
+            {
+                "feature_set": feature_set,
+                "m": m,
+                "c": layout.c,
+                **info,
+                "fit_seconds": round(fit_s, 1),
+                "test": metrics,
+                "train_top1": train_metrics["top1"],
+                "numpy_sklearn_agreement": agree,
+                "predict_seconds": _prediction_time(selector, x_test),
+                "selector": selector,
+            }
+        )
+        print(
+            f"[selector_training] {feature_set} m={m}: cv {info['cv_accuracy']:.3f} test top1 {metrics['top1']:.3f} "
+            f"eq {metrics['equivalence_class']:.3f} ({fit_s:.0f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
     chosen = next((r for r in results if (r["feature_set"], r["m"]) == tuple(ship)), None) if ship else None
     if chosen is None:
         chosen = max(results, key=lambda r: r["cv_accuracy"])
     extras = _shipped_extras(chosen, train, test, n)
     data_meta = Path(data).with_suffix(".json")
-    revision = json.loads(data_meta.read_text()).get("planner_revision", "unknown") if data_meta.is_file() else "unknown"
-    out = {"data": str(data), "data_hash": data_hash(df), "train_rows": int(len(train)), "test_rows": int(len(test)),
-           "time_scaling": time_scaling_counts(df),
-           "train_scenarios": int(train["seed"].nunique()), "test_scenarios": int(test["seed"].nunique()),
-           "sklearn_version": sklearn.__version__, "version": _version(), "command": command,
-           "planner_revision": revision,
-           "results": [{k: v for k, v in r.items() if k != "selector"} for r in results],
-           "shipped": {"feature_set": chosen["feature_set"], "m": chosen["m"]}, **extras}
+    revision = (
+        json.loads(data_meta.read_text()).get("planner_revision", "unknown") if data_meta.is_file() else "unknown"
+    )
+    out = {
+        "data": str(data),
+        "data_hash": data_hash(df),
+        "train_rows": int(len(train)),
+        "test_rows": int(len(test)),
+        "time_scaling": time_scaling_counts(df),
+        "train_scenarios": int(train["seed"].nunique()),
+        "test_scenarios": int(test["seed"].nunique()),
+        "sklearn_version": sklearn.__version__,
+        "version": _version(),
+        "command": command,
+        "planner_revision": revision,
+        "results": [{k: v for k, v in r.items() if k != "selector"} for r in results],
+        "shipped": {"feature_set": chosen["feature_set"], "m": chosen["m"]},
+        **extras,
+    }
     if model_out is not None:
-        meta = {"n": n, "max_distance": _max_distance(), **_primitive_meta(primitives),
-                "sklearn_version": sklearn.__version__, "data_hash": out["data_hash"], "train_rows": out["train_rows"],
-                "test_rows": out["test_rows"], "train_scenarios": out["train_scenarios"],
-                "test_scenarios": out["test_scenarios"], "best_params": chosen["best_params"],
-                "cv_accuracy": chosen["cv_accuracy"], "test_scores": chosen["test"], "version": _version(),
-                "planner_revision": revision,
-                "command": command}
+        meta = {
+            "n": n,
+            "max_distance": _max_distance(),
+            **_primitive_meta(primitives),
+            "sklearn_version": sklearn.__version__,
+            "data_hash": out["data_hash"],
+            "train_rows": out["train_rows"],
+            "test_rows": out["test_rows"],
+            "train_scenarios": out["train_scenarios"],
+            "test_scenarios": out["test_scenarios"],
+            "best_params": chosen["best_params"],
+            "cv_accuracy": chosen["cv_accuracy"],
+            "test_scores": chosen["test"],
+            "version": _version(),
+            "planner_revision": revision,
+            "command": command,
+        }
         chosen["selector"].save(model_out, meta)
     if report is not None:
         _write_report(Path(report), out)
@@ -550,7 +624,8 @@ def _shipped_extras(chosen: dict, train: Any, test: Any, n: int) -> dict:
     for name, part in (("train", train), ("test", test)):
         s, ok = candidate_table(part, layout)
         labels, k = np.unique(optimal_labels(s, ok, layout), return_counts=True)
-        counts[name] = {("none" if int(a) == layout.none_label else str(int(a))): int(b) for a, b in zip(labels, k)}
+        counts[name] = {("none" if int(a) == layout.none_label else str(int(a))): int(b)
+                        for a, b in zip(labels, k, strict=True)}
     per_env = {env: evaluate_selector(selector, test[test["env_id"] == env]) for env in sorted(test["env_id"].unique())}
     seeds = np.random.default_rng(0).permutation(np.sort(train["seed"].unique()))
     params = {k.removeprefix("svc__"): v for k, v in chosen["best_params"].items()}
@@ -561,8 +636,14 @@ def _shipped_extras(chosen: dict, train: Any, test: Any, n: int) -> dict:
         pipe = Pipeline([("scaler", StandardScaler()), ("svc", SVC(kernel="rbf", **params))])
         pipe.fit(design(part, selector.feature_set, n), optimal_labels(s, ok, layout))
         fitted = SvmPrimitiveSelector(RbfSvm.from_sklearn(pipe), layout, selector.feature_set)
-        curve.append({"fraction": fraction, "scenarios": int(part["seed"].nunique()), "rows": int(len(part)),
-                      "test": evaluate_selector(fitted, test)})
+        curve.append(
+            {
+                "fraction": fraction,
+                "scenarios": int(part["seed"].nunique()),
+                "rows": int(len(part)),
+                "test": evaluate_selector(fitted, test),
+            }
+        )
     return {"label_counts": counts, "per_env": per_env, "learning_curve": curve}
 
 
@@ -573,8 +654,10 @@ def _max_distance() -> float:
 
 
 def _primitive_meta(primitives: Any) -> dict:
-    return {"lateral_span": float(primitives.lateral_span),
-            "lane_change_length_range": [float(v) for v in primitives.lane_change_length_range]}
+    return {
+        "lateral_span": float(primitives.lateral_span),
+        "lane_change_length_range": [float(v) for v in primitives.lane_change_length_range],
+    }
 
 
 def _write_report(path: Path, out: dict) -> None:
@@ -594,7 +677,8 @@ def _write_report(path: Path, out: dict) -> None:
         f"(no widening) holds a feasible candidate within {SCORE_TOLERANCE} of the exhaustive optimum s_res, "
         "or the truth is `none` (then every subset gives the same lane-keeping outcome); eq(class|feasible): "
         "the same over rows where an overtake is feasible. eq(widened): the same after the planner's "
-        "widening (class -> neighbours -> all; after a `none` prediction the same from the runner-up class). false none: "
+        "widening (class -> neighbours -> all; after a `none` prediction the same from the runner-up class). "
+        "false none: "
         "`none` predicted while an overtake was feasible (a missed overtake this replan). "
         "widened: rows that needed at least one widening; searched: mean overtaking candidates "
         "searched (N = 80 for the heuristic).",
@@ -603,7 +687,8 @@ def _write_report(path: Path, out: dict) -> None:
         "sorted by distance); `paper+lane` = that plus the ego's offset from the home lane, the passing side and "
         "the course, read from the candidate family; `lanes` = the same information re-sorted by lane: nearest "
         "vehicle ahead/behind in the home lane and in the passing lane (+ second ahead there), gap and speed "
-        "relative to the ego, V_0 and the context (14 values); `lanes+a0` = `lanes` plus the ego's last commanded acceleration, where the time scaling starts (eq. 13). Classes: m adjacent candidates (m = Q = 10: one "
+        "relative to the ego, V_0 and the context (14 values); `lanes+a0` = `lanes` plus the ego's last commanded "
+        "acceleration, where the time scaling starts (eq. 13). Classes: m adjacent candidates (m = Q = 10: one "
         "lateral offset of the pass leg with all 10 lane-change lengths, c = 8; m = 5: c = 16) + `none`.",
         "",
         "| features | m | c | C | gamma | SVs | cv acc | train top-1 | test top-1 | top-3 | eq(class) | "
@@ -613,38 +698,69 @@ def _write_report(path: Path, out: dict) -> None:
     for r in out["results"]:
         t = r["test"]
         lines.append(
-            f"| {r['feature_set']} | {r['m']} | {r['c']} | {r['best_params']['svc__C']:g} | {r['best_params']['svc__gamma']} | "
-            f"{r['support_vectors']} | {r['cv_accuracy']:.3f} | {r['train_top1']:.3f} | {t['top1']:.3f} | {t['top3']:.3f} | "
+            f"| {r['feature_set']} | {r['m']} | {r['c']} | {r['best_params']['svc__C']:g} | "
+            f"{r['best_params']['svc__gamma']} | {r['support_vectors']} | {r['cv_accuracy']:.3f} | "
+            f"{r['train_top1']:.3f} | {t['top1']:.3f} | {t['top3']:.3f} | "
             f"{t['equivalence_class']:.3f} | {t['equivalence_class_feasible']:.3f} | {t['equivalence_widened']:.3f} | "
-            f"{t['false_none']:.3f} | {t['widened_rows']:.3f} | {t['mean_searched']:.1f} | {1e6 * r['predict_seconds']:.0f} |")
-    lines += ["", "Beside the trivial predictors (test rows): the training split's majority label and always lane "
-              "keeping (`none`); balanced = mean over the true labels of the fraction predicted right; non-trivial = "
-              "the rows where not every class holds a candidate equivalent to the optimum (a `none` row is trivial: "
-              "every subset gives the same lane keeping).", "",
-              "| features | m | non-trivial rows | top-1 | balanced | top-1 non-trivial | majority label | majority top-1 | "
-              "balanced | non-trivial | lane keeping top-1 | balanced | non-trivial |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            f"{t['false_none']:.3f} | {t['widened_rows']:.3f} | {t['mean_searched']:.1f} | "
+            f"{1e6 * r['predict_seconds']:.0f} |"
+        )
+    lines += [
+        "",
+        "Beside the trivial predictors (test rows): the training split's majority label and always lane "
+        "keeping (`none`); balanced = mean over the true labels of the fraction predicted right; non-trivial = "
+        "the rows where not every class holds a candidate equivalent to the optimum (a `none` row is trivial: "
+        "every subset gives the same lane keeping).",
+        "",
+        "| features | m | non-trivial rows | top-1 | balanced | top-1 non-trivial | majority label | majority top-1 | "
+        "balanced | non-trivial | lane keeping top-1 | balanced | non-trivial |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in out["results"]:
         t = r["test"]
         lines.append(
-            f"| {r['feature_set']} | {r['m']} | {t['nontrivial_rows']:.3f} | {t['top1']:.3f} | {t['balanced_top1']:.3f} | "
+            f"| {r['feature_set']} | {r['m']} | {t['nontrivial_rows']:.3f} | {t['top1']:.3f} | "
+            f"{t['balanced_top1']:.3f} | "
             f"{t['nontrivial_top1']:.3f} | {t['majority_label']} | {t['majority_top1']:.3f} | "
             f"{t['majority_balanced_top1']:.3f} | {t['majority_nontrivial_top1']:.3f} | {t['lane_keeping_top1']:.3f} | "
-            f"{t['lane_keeping_balanced_top1']:.3f} | {t['lane_keeping_nontrivial_top1']:.3f} |")
-    lines += ["", f"Shipped: features `{out['shipped']['feature_set']}`, m = {out['shipped']['m']} "
-              "(highest cross-validated accuracy on the training split; the test split was not used to choose). "
-              "The paper-feature rows are the paper's baseline (paper: 72.5 % top-1 with libSVM on 680 scenarios).",
-              "", f"Labels (train): {out['label_counts']['train']}; (test): {out['label_counts']['test']}.", "",
-              "Shipped model per variant (test rows):", "",
-              "| env | rows | top-1 | eq(class) | eq(widened) | widened | searched |", "|---|---|---|---|---|---|---|"]
-    lines += [f"| {env} | {t['rows']} | {t['top1']:.3f} | {t['equivalence_class']:.3f} | {t['equivalence_widened']:.3f} | "
-              f"{t['widened_rows']:.3f} | {t['mean_searched']:.1f} |" for env, t in out["per_env"].items()]
-    lines += ["", "Learning curve of the shipped config (same C, gamma; a random subset of the training scenarios):", "",
-              "| training scenarios | rows | test top-1 | eq(class) | eq(widened) |", "|---|---|---|---|---|"]
-    lines += [f"| {c['scenarios']} | {c['rows']} | {c['test']['top1']:.3f} | {c['test']['equivalence_class']:.3f} | "
-              f"{c['test']['equivalence_widened']:.3f} |" for c in out["learning_curve"]]
-    lines += ["", "numpy inference vs sklearn `predict` agreement on the test rows: "
-              + ", ".join(f"{r['feature_set']}/m={r['m']}: {r['numpy_sklearn_agreement']:.4f}" for r in out["results"]), ""]
+            f"{t['lane_keeping_balanced_top1']:.3f} | {t['lane_keeping_nontrivial_top1']:.3f} |"
+        )
+    lines += [
+        "",
+        f"Shipped: features `{out['shipped']['feature_set']}`, m = {out['shipped']['m']} "
+        "(highest cross-validated accuracy on the training split; the test split was not used to choose). "
+        "The paper-feature rows are the paper's baseline (paper: 72.5 % top-1 with libSVM on 680 scenarios).",
+        "",
+        f"Labels (train): {out['label_counts']['train']}; (test): {out['label_counts']['test']}.",
+        "",
+        "Shipped model per variant (test rows):",
+        "",
+        "| env | rows | top-1 | eq(class) | eq(widened) | widened | searched |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {env} | {t['rows']} | {t['top1']:.3f} | {t['equivalence_class']:.3f} | {t['equivalence_widened']:.3f} | "
+        f"{t['widened_rows']:.3f} | {t['mean_searched']:.1f} |"
+        for env, t in out["per_env"].items()
+    ]
+    lines += [
+        "",
+        "Learning curve of the shipped config (same C, gamma; a random subset of the training scenarios):",
+        "",
+        "| training scenarios | rows | test top-1 | eq(class) | eq(widened) |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {c['scenarios']} | {c['rows']} | {c['test']['top1']:.3f} | {c['test']['equivalence_class']:.3f} | "
+        f"{c['test']['equivalence_widened']:.3f} |"
+        for c in out["learning_curve"]
+    ]
+    lines += [
+        "",
+        "numpy inference vs sklearn `predict` agreement on the test rows: "
+        + ", ".join(f"{r['feature_set']}/m={r['m']}: {r['numpy_sklearn_agreement']:.4f}" for r in out["results"]),
+        "",
+    ]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines))
 
@@ -653,10 +769,18 @@ def main_train(argv: Sequence[str] | None = None) -> int:
     """CLI: train, evaluate and ship the selector (``overtake-bench svm-train``)."""
     ap = argparse.ArgumentParser(prog="python -m planners.selector_training train")
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--model", type=Path, default=None, help="write the shipped model here (.npz, e.g. planners/data/svm_selector.npz)")
+    ap.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="write the shipped model here (.npz, e.g. planners/data/svm_selector.npz)",
+    )
     ap.add_argument("--report", type=Path, default=DEFAULT_REPORT)
-    ap.add_argument("--configs", default=",".join(f"{f}:{m}" for f, m in DEFAULT_CONFIGS),
-                    help="comma-separated feature_set:m to fit")
+    ap.add_argument(
+        "--configs",
+        default=",".join(f"{f}:{m}" for f, m in DEFAULT_CONFIGS),
+        help="comma-separated feature_set:m to fit",
+    )
     ap.add_argument("--ship", default=None, help="feature_set:m to ship (default: best cross-validated accuracy)")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)

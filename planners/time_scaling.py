@@ -474,28 +474,28 @@ class TimeScaler:
             raise TypeError(f"limits must be a TimeScalingLimits, got {type(limits).__name__}")
         self.config = config
         self.limits = limits
-        l, k = config.degree, config.n_points
-        nw = l  # coefficients of Q' (degree l - 1)
+        degree, k = config.degree, config.n_points
+        nw = degree  # coefficients of Q' (degree l - 1)
         self._nw, self._k = nw, k
         u = 0.5 * (1.0 - np.cos(np.pi * np.arange(k) / (k - 1)))
         u[0], u[-1] = 0.0, 1.0
         u.flags.writeable = False
         self._u = u
-        self._Td = _legendre_to_bernstein(l - 1)
+        self._Td = _legendre_to_bernstein(degree - 1)
         # Q(u_j) = Q(0) + V0 w, Q'(u_j) = V1 w.
-        self._V0, self._V1, _ = _legendre_matrices(l - 1, u)
+        self._V0, self._V1, _ = _legendre_matrices(degree - 1, u)
         du = np.diff(u)
         wq = np.zeros(k)
         wq[:-1] += 0.5 * du
         wq[1:] += 0.5 * du
         self._wq = wq  # trapezoid weights of eq. (11) on the grid
         gl_x, gl_w = legendre.leggauss(nw)
-        _, _, phi1 = _legendre_matrices(l - 1, 0.5 * (gl_x + 1.0))
+        _, _, phi1 = _legendre_matrices(degree - 1, 0.5 * (gl_x + 1.0))
         # smoothness_weight * int_0^1 Q''(u)^2 du, exact by the Gauss rule.
         self._S = config.smoothness_weight * (phi1.T @ (0.5 * gl_w[:, None] * phi1))
         edges = np.linspace(0.0, 1.0, _T_PANELS + 1)
         nodes, weights = _gl_nodes(edges[:-1], edges[1:])
-        self._VT = _legendre_matrices(l - 1, nodes.ravel())[0]
+        self._VT = _legendre_matrices(degree - 1, nodes.ravel())[0]
         self._wT = weights.ravel()
 
         # eq. (13) rows on w: Q'(0) and optionally Q'(1); Q(0) is a constant of the expansion.
@@ -628,7 +628,6 @@ class TimeScaler:
         acceleration (eq. 13), ``v_target`` > 0 the speed of eqs. (11)-(12), e.g. ``s *
         v_current``. ``limits`` overrides the scaler's limits for this call.
         """
-        cfg = self.config
         limits = self.limits if limits is None else limits
         if not isinstance(limits, TimeScalingLimits):
             raise TypeError(f"limits must be a TimeScalingLimits, got {type(limits).__name__}")
@@ -678,8 +677,10 @@ class TimeScaler:
 
         return self._scp(w, bc, geo, lim, v_target, speed_bound, limits)
 
-    def _scp(self, w: np.ndarray, bc: np.ndarray, geo: dict, lim: np.ndarray, v_target: float,
-             speed_bound: float, limits: TimeScalingLimits) -> TimeScalingResult:
+    def _scp(  # noqa: C901 (one SCP iteration: QP update, line search, trust region, stopping tests)
+        self, w: np.ndarray, bc: np.ndarray, geo: dict, lim: np.ndarray, v_target: float,
+        speed_bound: float, limits: TimeScalingLimits,
+    ) -> TimeScalingResult:
         """SCP loop from the eq.-(13)-consistent initial coefficients ``w`` (see class docstring)."""
         cfg = self.config
         k, nw = self._k, self._nw
@@ -722,7 +723,7 @@ class TimeScaler:
             return True
 
         it = stuck = 0
-        for it in range(1, cfg.max_iterations + 1):
+        for it in range(1, cfg.max_iterations + 1):  # noqa: B007 (the count is returned after the loop)
             # The QP is written in the step (dw, dQg, dDg, sigma) from the current point, so row
             # values are O(step) and OSQP's relative tolerance stays meaningful.
             # Convex restriction of eqs. (14)/(15) (convex-concave procedure): with

@@ -178,9 +178,9 @@ def test_video_frames_show_the_plan_and_the_file_is_small(tmp_path):
 
 
 def test_resolve_planner_without_or_with_a_broken_model(tmp_path):
-    factory, note = F.resolve_planner(model_path=tmp_path / "missing.joblib")
+    factory, note = F.resolve_planner(model_path=tmp_path / "missing.npz")
     assert factory is F.plain_planner and "no selector model" in note
-    bad = tmp_path / "svm_selector.joblib"
+    bad = tmp_path / "svm_selector.npz"
     bad.write_bytes(b"not a model")
     factory, note = F.resolve_planner(model_path=bad)
     assert factory is F.plain_planner and "unusable" in note

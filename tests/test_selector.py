@@ -165,7 +165,6 @@ def test_generated_rows_never_share_a_seed_across_splits():
 
 
 def test_evaluate_selector_metrics_on_synthetic_rows():
-    layout = ClassLayout()
     rows = []
     for kind in ("class0", "class3", "none"):
         s = np.full(80, 1.0)
