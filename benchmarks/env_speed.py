@@ -1,8 +1,11 @@
-"""Env-only speed: steps/s (random actions, no rendering) of every overtake id against
-highway-env's ``highway-fast-v0``, measured side by side in one process, and reset time.
+"""Env-only speed: steps/s (random actions, no rendering) of every overtake id (the reactive-traffic
+ids included) against highway-env's ``highway-fast-v0``, measured side by side in one process, and
+reset time.
 
-Run: ``python -m benchmarks.env_speed [--seconds 5] [--repeats 3]``. Prints medians over the
-repeats and the ratio to ``highway-fast-v0``. Target (issue 2): ratio >= 20, reset < 2 ms.
+Run: ``python -m benchmarks.env_speed [--seconds 5] [--repeats 3] [--envs id,id,...]``. Prints
+medians over the repeats and the ratio to ``highway-fast-v0``. Target (issues 2 and 21): ratio
+>= 20 for every id, reset < 2 ms. Measure on an otherwise idle machine: the repeats are
+interleaved, so load hits every id alike, but the ratio still moves with it.
 """
 
 from __future__ import annotations
@@ -54,8 +57,13 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seconds", type=float, default=5.0, help="wall time per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats (median reported)")
+    parser.add_argument("--envs", default=",".join(overtake_env.ENV_IDS),
+                        help="comma-separated overtake ids (default: every registered one)")
     args = parser.parse_args(argv)
-    ids = [BASELINE_ID, *overtake_env.ENV_IDS]
+    unknown = sorted(set(args.envs.split(",")) - set(overtake_env.ENV_IDS))
+    if unknown:
+        parser.error(f"unknown env ids {unknown}; expected some of {list(overtake_env.ENV_IDS)}")
+    ids = [BASELINE_ID, *args.envs.split(",")]
     rates: dict[str, list[float]] = {env_id: [] for env_id in ids}
     for _ in range(args.repeats):  # interleave so machine noise hits every id alike
         for env_id in ids:
