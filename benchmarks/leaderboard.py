@@ -469,16 +469,23 @@ FACET_COLUMNS = 3
 
 def plot_scores(rows: Sequence[dict[str, Any]], path: str | Path, confidence: float = 0.95,
                 agg: dict[tuple, dict[str, Estimate]] | None = None) -> Path:
-    """One panel per env: every policy's mean score as a bar with its bootstrap interval, in the
-    same order and colour in every panel (so no policy hides behind another). Agg backend, fixed DPI."""
+    """One panel per env: every policy's mean score as a bar with its bootstrap interval and value,
+    in the same order (best mean score first) and colour in every panel, so no policy hides behind
+    another. Agg backend, fixed DPI."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     agg = aggregate(rows, confidence) if agg is None else agg
-    policies = list(dict.fromkeys(r["policy"] for r in rows))
     envs = list(dict.fromkeys(r["env_id"] for r in rows))
+
+    def mean_score(policy: str) -> float:  # best first: the mean of its per-env mean scores
+        values = [agg[(policy, e)]["score"].value for e in envs if (policy, e) in agg]
+        finite = [v for v in values if not math.isnan(v)]
+        return float(np.mean(finite)) if finite else -math.inf
+
+    policies = sorted(dict.fromkeys(r["policy"] for r in rows), key=lambda p: (-mean_score(p), p))
     ncols = min(FACET_COLUMNS, len(envs))
     nrows = math.ceil(len(envs) / ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 0.35 * len(policies) * nrows + 1.2 * nrows),
