@@ -138,6 +138,15 @@ def _check_env_config(parser: argparse.ArgumentParser, policies: Sequence[str], 
                 _usage_error(parser, f"--env-config on {env_id}: {exc}")
 
 
+def _check_seeds(parser: argparse.ArgumentParser, episodes: int, seed: int) -> None:
+    """A suite must stay inside its split: ``--seed + --episodes`` at most the split's size."""
+    from benchmarks.runner import SPLIT_SIZE
+
+    if seed + episodes > SPLIT_SIZE:
+        _usage_error(parser, f"--seed + --episodes must be <= {SPLIT_SIZE} (the seeds of one split), "
+                             f"got {seed} + {episodes}")
+
+
 def _check_names(parser: argparse.ArgumentParser, policies: Sequence[str], envs: Sequence[str]) -> None:
     import overtake_env
     from benchmarks.policies import list_policies
@@ -284,6 +293,7 @@ def _cmd_leaderboard(args: argparse.Namespace, argv: Sequence[str], parser: argp
     if args.update_reference and _non_default_suite(args):
         _usage_error(parser, f"--update-reference writes the committed reference, which is the default suite; "
                      f"drop {', '.join(_non_default_suite(args))}")
+    _check_seeds(parser, args.episodes, args.seed)
     _check_env_config(parser, policies, envs, args.env_config)
     out: Path = args.out if args.out is not None else _run_dir()
     csv_path = out / "leaderboard.csv"
@@ -354,6 +364,7 @@ def _cmd_ci(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argu
     episodes = args.episodes or int(suite.get("episodes", 5))
     seed = args.seed if args.seed is not None else int(suite.get("seed", 0))
     split = args.split or suite.get("split", "test")
+    _check_seeds(parser, episodes, seed)
     _check_env_config(parser, policies, envs, args.env_config)
     csv_path = args.out / "ci.csv" if args.out else None
     result = run_suite(policies, envs, episodes, seed, args.env_config, csv_path, args.backend, args.workers,

@@ -796,6 +796,8 @@ def test_cli_rejects_unknown_names() -> None:
         main(["leaderboard", "--episodes", "0"])
     with pytest.raises(SystemExit):
         main(["leaderboard", "--train-seeds", "0,x"])
+    with pytest.raises(SystemExit, match="2"):
+        main(["leaderboard", "--seed", "9999", "--episodes", "2"])  # beyond the split
     from benchmarks.cli import build_parser
 
     assert build_parser().parse_args(["leaderboard", "--train-seeds", "2,0,2"]).train_seeds == [0, 2]
