@@ -60,6 +60,21 @@ def test_comfort_signals_of_polynomials_are_their_analytic_derivatives() -> None
     np.testing.assert_allclose(got["jerk"], 0.0, atol=1e-7)
 
 
+def test_nuplans_own_fixtures_give_nuplans_expected_time_series() -> None:
+    # nuplan-devkit nuplan/planning/metrics/evaluation_metrics/common/test/json/: ego states sampled at
+    # 1 s, and the expected time series (2 decimals) of EgoYawRateStatistics, EgoYawAccelerationStatistics
+    # (ego_yaw_rate.json, ego_yaw_acceleration.json) and EgoLonJerkStatistics (ego_lon_jerk.json).
+    heading = np.array([-1.534863576938717] * 4 + [1.534863576938717])
+    t5 = np.arange(1.0, 6.0)
+    signals = M.comfort_signals(t5, np.zeros(5), np.zeros(5), heading)
+    np.testing.assert_allclose(signals["yaw_rate"], [-1.14, -0.26, 0.61, 1.49, 2.37], atol=0.005)
+    np.testing.assert_allclose(signals["yaw_acc"], [-2.19, -0.66, 0.88, 2.41, 3.95], atol=0.005)
+    lon = np.array([0.0, 1.0, 0.5, 1.0, 0.5, 0.7, 0.3, 1.0, 0.5, 1.0, 0.5, 0.7])
+    signals = M.comfort_signals(np.arange(1.0, 13.0), lon, np.zeros(12), np.zeros(12))
+    np.testing.assert_allclose(signals["lon_jerk"], [0.07, 0.06, 0.05, 0.04, 0.04, 0.03, 0.02, 0.01, -0.0, -0.01,
+                                                     -0.02, -0.03], atol=0.005)
+
+
 def test_approximate_derivatives_shrinks_the_window_to_short_series_like_nuplan() -> None:
     x = _time(4)
     y = x**2
