@@ -48,6 +48,30 @@ no decrease; infeasible when the violation stops decreasing (two accepted steps 
 ``success=False`` with a ``status`` and a ``reason`` (the planner then falls back to SLOW-DOWN).
 Initial guess: the constant-speed ``v0`` profile, least-squares fitted under eq. (13).
 
+Extensions (opt-in; off by default, and then every solve is the paper's eqs. (8)-(15) as above,
+bit for bit):
+
+- Jerk bound (:attr:`TimeScalingLimits.jerk_max`), an extension of eqs. (11)-(15). Differentiating
+  ``a = exp(2Q) (s Q' + s')`` (``s = |X'|``) once more along the path, ``d/dt = udot d/du``:
+  ``j = da/dt = exp(3Q) (s Q'' + 2 s Q'^2 + 3 s' Q' + s'')`` with ``s'' = (|X''|^2 + X'.X''' -
+  s'^2) / s`` (:func:`path_jerk`, :func:`speed_second_derivative`): the longitudinal jerk, the
+  slope of the tangential acceleration (nuPlan's longitudinal jerk for a car on its path).
+  ``|j| <= jerk_max`` is imposed at the grid points like eq. (14): the right side ``jerk_max
+  exp(-3Q)`` by its tangent, the left side linearised in ``(Q', Q'')`` (``TimeScaler._jerk_rows``);
+  eq. (12) becomes ``v <= max(v_cap, v0, v0 + max(a0, 0)^2 / (2 jerk_max))`` (with bounded jerk
+  a positive a0 cannot vanish at once). An acceleration phase then ends at the speed cap with a
+  bounded slope instead of a step.
+- Start jerk (``start_jerk`` of :meth:`TimeScaler.solve`), an extension of eq. (13): ``j(u0) =
+  j0`` fixes ``Q''(0) = (j0 exp(-3 Q(0)) - 2 s Q'(0)^2 - 3 s' Q'(0) - s'') / s`` (exact, like
+  eq. 13), so that a plan started from the previous plan's state joins it with continuous jerk.
+- Start-state projection (:attr:`TimeScalingConfig.project_start_state`): a start state that
+  violates eq. (14)/(15) at ``u0`` (e.g. a brake at exactly ``-ax_max`` with a heading and a
+  curvature, where the centripetal term adds to ``|xddot|``) is otherwise ``start_infeasible``;
+  with the option ``a0`` is replaced by the nearest value meeting eqs. (14)/(15) at ``u0`` (they
+  are affine in ``a0`` there) and ``start_jerk`` is clipped to ``+-jerk_max``. It changes only
+  solves that would otherwise be ``start_infeasible``; :attr:`TimeScalingResult.start_acceleration`
+  and :attr:`TimeScalingResult.start_jerk` report what was imposed.
+
 QP. One OSQP instance per :class:`TimeScaler`, i.e. per ``(l, k)`` shape. ``P`` and ``A`` are
 ``scipy.sparse.csc_matrix`` built once with a fixed sparsity pattern (explicit zeros kept);
 every iteration writes only the changing entries of their data arrays and the bounds, calls
@@ -87,7 +111,9 @@ __all__ = [
     "TimeScalingResult",
     "TimeScaler",
     "speed_derivatives",
+    "speed_second_derivative",
     "heading_derivatives",
+    "path_jerk",
     "traversal_time",
 ]
 
@@ -127,17 +153,22 @@ class TimeScalingLimits:
     """Bounds of eqs. (12), (14), (15): speed [m/s], x/y acceleration [m/s^2], heading acceleration [rad/s^2].
 
     Every field must be finite and in (0, 1000]. ``v_max`` is an absolute speed bound applied
-    together with eq. (12)'s ``v_target``.
+    together with eq. (12)'s ``v_target``. ``jerk_max`` [m/s^3]: bound on the longitudinal jerk
+    (extension of eqs. 11-15, see the module docstring), in (0, 1000] or None (default: no bound).
     """
 
     v_max: float = 20.0
     ax_max: float = 3.0
     ay_max: float = 2.5
     alpha_max: float = 1.0
+    jerk_max: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("v_max", "ax_max", "ay_max", "alpha_max"):
             object.__setattr__(self, name, _check_real("TimeScalingLimits", name, getattr(self, name), 0.0, 1000.0))
+        if self.jerk_max is not None:
+            object.__setattr__(self, "jerk_max",
+                               _check_real("TimeScalingLimits", "jerk_max", self.jerk_max, 0.0, 1000.0))
 
 
 @dataclass(frozen=True)
@@ -171,6 +202,8 @@ class TimeScalingConfig:
       solve, making results depend on the call history. Measured on the 30-path suite: fixed
       rho = 2-3 needs fewer ADMM iterations than adaptive rho from 0.1 (325-360 vs 460 per solve).
     - ``proximal_weight``: initial Levenberg-Marquardt damping, in [0, 1e6].
+    - ``project_start_state``: a start state violating eq. (14)/(15) at ``u0`` (or a start jerk
+      beyond the jerk bound) is projected onto them instead of ``start_infeasible`` (module docstring).
     """
 
     degree: int = 31
@@ -192,6 +225,7 @@ class TimeScalingConfig:
     osqp_polish: bool = False
     osqp_rho: float = 3.0
     proximal_weight: float = 0.0
+    project_start_state: bool = False
 
     def __post_init__(self) -> None:
         name = "TimeScalingConfig"
@@ -223,7 +257,7 @@ class TimeScalingConfig:
         if self.osqp_eps > self.osqp_eps_initial:
             raise ValueError(
                 f"{name}: need osqp_eps <= osqp_eps_initial, got {self.osqp_eps} > {self.osqp_eps_initial}")
-        for flag in ("terminal_acceleration_zero", "osqp_polish"):
+        for flag in ("terminal_acceleration_zero", "osqp_polish", "project_start_state"):
             if not isinstance(getattr(self, flag), bool):
                 raise ValueError(f"{name}.{flag} must be a bool, got {getattr(self, flag)!r}")
 
@@ -237,6 +271,42 @@ def speed_derivatives(dX: np.ndarray, ddX: np.ndarray) -> tuple[np.ndarray, np.n
     """Parameter speed sqrt(v(u)) = |X'| of eq. (9) and its u-derivative (X'.X'')/|X'|; each (k,)."""
     s = np.hypot(dX[..., 0], dX[..., 1])
     return s, np.einsum("...d,...d->...", dX, ddX) / s
+
+
+def speed_second_derivative(dX: np.ndarray, ddX: np.ndarray, dddX: np.ndarray) -> np.ndarray:
+    """Second u-derivative of the parameter speed s = |X'|: (|X''|^2 + X'.X''' - s'^2) / s; (k,)."""
+    s, ds = speed_derivatives(dX, ddX)
+    return (np.einsum("...d,...d->...", ddX, ddX) + np.einsum("...d,...d->...", dX, dddX) - ds * ds) / s
+
+
+def path_jerk(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, s: np.ndarray, ds: np.ndarray,
+              dds: np.ndarray) -> np.ndarray:
+    """Longitudinal jerk da/dt = exp(3Q) (s Q'' + 2 s Q'^2 + 3 s' Q' + s'') [m/s^3] (extension of eqs. 8-9).
+
+    ``q, dq, ddq``: Q and its u-derivatives; ``s, ds, dds``: |X'| and its u-derivatives
+    (:func:`speed_derivatives`, :func:`speed_second_derivative`); all broadcast together.
+    """
+    return np.exp(3.0 * q) * (s * ddq + 2.0 * s * dq * dq + 3.0 * ds * dq + dds)
+
+
+def _project_start_acceleration(a0: float, q0: float, s0: float, ds0: float, p0: np.ndarray, qd0: np.ndarray,
+                                lim: np.ndarray, tolerance: float) -> float:
+    """``a0`` if eqs. (14)/(15) hold at u0 within ``tolerance``, else the nearest a0 with |g_i(u0)| <= 1
+    (g_i = alpha_i + beta_i a0 is affine in a0 there); ``a0`` unchanged if no a0 meets them."""
+    g = math.exp(2.0 * q0) * (p0 + qd0 * ((a0 * math.exp(-2.0 * q0) - ds0) / s0)) / lim  # as the start check
+    if np.max(np.abs(g)) <= 1.0 + tolerance:
+        return a0
+    alpha = math.exp(2.0 * q0) * (p0 - qd0 * ds0 / s0) / lim
+    beta = qd0 / (s0 * lim)
+    lo, hi = -math.inf, math.inf
+    for al, be in zip(alpha, beta, strict=True):
+        if be == 0.0:
+            if abs(al) > 1.0:
+                return a0
+            continue
+        ends = sorted(((-1.0 - al) / be, (1.0 - al) / be))
+        lo, hi = max(lo, ends[0]), min(hi, ends[1])
+    return a0 if lo > hi else float(min(max(a0, lo), hi))
 
 
 def heading_derivatives(dX: np.ndarray, ddX: np.ndarray, dddX: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -323,6 +393,11 @@ class TimeScalingResult:
     degree 31 is badly conditioned: ``Q`` components of size ~1e-5 in the highest degrees
     (ADMM round-off) give control points of magnitude up to ~1e4 while ``Q`` itself is smooth;
     evaluate ``Q`` with :meth:`q` (error ~1e-12), not by reading the control polygon.
+
+    ``start_acceleration`` / ``start_jerk``: the ``a0`` of eq. (13) and the start jerk of its
+    extension actually imposed (they differ from the arguments only with
+    :attr:`TimeScalingConfig.project_start_state`; ``start_jerk`` None = free). With the jerk
+    bound, ``residuals`` also has ``jerk`` [m/s^3].
     """
 
     success: bool
@@ -338,6 +413,8 @@ class TimeScalingResult:
     speed_bound: float
     limits: TimeScalingLimits
     u_grid: np.ndarray = field(repr=False)
+    start_acceleration: float | None = None
+    start_jerk: float | None = None
 
     @property
     def degree(self) -> int:
@@ -356,6 +433,14 @@ class TimeScalingResult:
     def time_at(self, u: np.ndarray) -> np.ndarray:
         """t(u) = int_0^u du / udot, eq. (8); ``u`` increasing in [0, 1]."""
         return traversal_time(self.control_points, np.atleast_1d(np.asarray(u, dtype=np.float64)))
+
+    def jerk(self, u: np.ndarray, path: Sequence[np.ndarray] | np.ndarray) -> np.ndarray:
+        """Longitudinal jerk da/dt [m/s^3] at ``u`` (:func:`path_jerk`); ``path`` = [X, X', X'', X'''] at ``u``."""
+        u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+        arr = _check_path(path, u.shape[0], "path")
+        dX, ddX, dddX = arr[1], arr[2], arr[3]
+        s, ds = speed_derivatives(dX, ddX)
+        return path_jerk(self.q(u), self.q(u, 1), self.q(u, 2), s, ds, speed_second_derivative(dX, ddX, dddX))
 
     def trajectory(self, u: np.ndarray, path: Sequence[np.ndarray] | np.ndarray) -> TimedTrajectory:
         """Sample the time-scaled path (eqs. 6, 8, 9) as a TimedTrajectory at increasing ``u`` (m,).
@@ -444,6 +529,13 @@ def _legendre_matrices(degree: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return integral, value, deriv
 
 
+class _QP:
+    """One OSQP problem of a :class:`TimeScaler` (its rows and columns, see :meth:`TimeScaler._build_qp`)."""
+
+    def __init__(self, jerk: bool, start_jerk: bool) -> None:
+        self.jerk, self.start_jerk = jerk, start_jerk
+
+
 class TimeScaler:
     """Reusable SCP solver of eqs. (8)-(15) for one shape (degree l, k grid points); call :meth:`solve` per replan.
 
@@ -459,10 +551,11 @@ class TimeScaler:
     nearly hold in between (measured on a 10x finer grid: eq. (14) exceeded by at most 3.7%); both
     ends are grid points, where eq. (13) acts.
 
-    State: the OSQP instance and its data arrays are reused by every :meth:`solve` (one scaler
-    per thread; not thread-safe). Each solve starts from zero warm-start duals and OSQP's rho is
-    fixed, so a result depends only on the call's inputs (a reused and a fresh scaler agree to
-    ~1e-12), not on earlier calls.
+    State: the OSQP instances and their data arrays are reused by every :meth:`solve` (one scaler
+    per thread; not thread-safe): one per problem layout, built on first use (the paper's
+    eqs. (8)-(15); with the jerk bound; with the start jerk). Each solve starts from zero
+    warm-start duals and OSQP's rho is fixed, so a result depends only on the call's inputs (a
+    reused and a fresh scaler agree to ~1e-12), not on earlier calls.
     """
 
     def __init__(self, config: TimeScalingConfig | None = None, limits: TimeScalingLimits | None = None) -> None:
@@ -482,8 +575,8 @@ class TimeScaler:
         u.flags.writeable = False
         self._u = u
         self._Td = _legendre_to_bernstein(degree - 1)
-        # Q(u_j) = Q(0) + V0 w, Q'(u_j) = V1 w.
-        self._V0, self._V1, _ = _legendre_matrices(degree - 1, u)
+        # Q(u_j) = Q(0) + V0 w, Q'(u_j) = V1 w, Q''(u_j) = V2 w.
+        self._V0, self._V1, self._V2 = _legendre_matrices(degree - 1, u)
         du = np.diff(u)
         wq = np.zeros(k)
         wq[:-1] += 0.5 * du
@@ -497,105 +590,146 @@ class TimeScaler:
         nodes, weights = _gl_nodes(edges[:-1], edges[1:])
         self._VT = _legendre_matrices(degree - 1, nodes.ravel())[0]
         self._wT = weights.ravel()
+        # OSQP's absolute dual tolerance is compared with the cost gradient, so the cost (eq. 11
+        # normalised by v_target^2, grid weights ~1/k) is multiplied by k to get O(1) entries.
+        self._fs = float(k)
+        self._qps: dict[tuple[bool, bool], _QP] = {}
+        self._qp(False, False)
 
-        # eq. (13) rows on w: Q'(0) and optionally Q'(1); Q(0) is a constant of the expansion.
+    def _qp(self, jerk: bool, start_jerk: bool) -> _QP:
+        """The OSQP problem with (``jerk``) or without the jerk rows and the start-jerk row, built on first use."""
+        key = (jerk, start_jerk)
+        if key not in self._qps:
+            self._qps[key] = self._build_qp(jerk, start_jerk)
+        return self._qps[key]
+
+    def _build_qp(self, jerk: bool, start_jerk: bool) -> _QP:  # noqa: C901 (one sparse layout, row block by block)
+        """Matrices, index maps and the OSQP instance of one problem layout (see the comments)."""
+        config, nw, k = self.config, self._nw, self._k
+        qp = _QP(jerk, start_jerk)
+        # eq. (13) rows on w: Q'(0), optionally Q'(1), and with the start jerk (extension of
+        # eq. 13) Q''(0); Q(0) is a constant of the expansion.
         n_eq = 2 if config.terminal_acceleration_zero else 1
-        self._n_eq = n_eq
-        self._E = np.stack([self._V1[0], self._V1[-1]])[:n_eq]
-        self._E_pinv = np.linalg.pinv(self._E)
+        E = np.stack([self._V1[0], self._V1[-1]])[:n_eq]
+        if start_jerk:
+            E = np.concatenate([E, self._V2[:1]])
+            n_eq += 1
+        qp.n_eq, qp.E = n_eq, E
+        qp.E_pinv = np.linalg.pinv(E)
         # Initial guess: least-squares fit of a target log(udot) under the eq. (13) equalities;
         # the KKT matrix depends only on the shape, so it is inverted once.
-        H = 2.0 * (self._V0.T @ (wq[:, None] * self._V0) + self._S)
-        kkt = np.block([[H, self._E.T], [self._E, np.zeros((n_eq, n_eq))]])
+        H = 2.0 * (self._V0.T @ (self._wq[:, None] * self._V0) + self._S)
+        kkt = np.block([[H, E.T], [E, np.zeros((n_eq, n_eq))]])
         kinv = np.linalg.inv(kkt)
-        self._fit_y = kinv[:nw, :nw] @ (2.0 * self._V0.T * wq)  # w = fit_y @ (y - Q(0)) + fit_e @ e
-        self._fit_e = kinv[:nw, nw:]
+        qp.fit_y = kinv[:nw, :nw] @ (2.0 * self._V0.T * self._wq)  # w = fit_y @ (y - Q(0)) + fit_e @ e
+        qp.fit_e = kinv[:nw, nw:]
 
-        # QP over x = [w (l), Qg (k), Dg (k), sigma]: Qg = Q(u_j) and Dg = Q'(u_j) are lifted
-        # variables tied to w by 2k equality rows, so each eq. (12)/(14)/(15) row has 2-3
-        # nonzeros instead of l. Rows: n_eq eq. (13) | k Qg - V0 w = Q(0) | k Dg - V1 w = 0 |
-        # k eq. (12) merged with the trust region (both bound Q(u_j)) | 3k upper and 3k lower
-        # sides of eqs. (14)/(15) (x, y, theta) | 1 sigma.
+        # QP over x = [w (l), Qg (k), Dg (k), sigma] (+ D2g (k) with the jerk bound): Qg = Q(u_j),
+        # Dg = Q'(u_j) and D2g = Q''(u_j) are lifted variables tied to w by equality rows, so each
+        # bound row has 2-4 nonzeros instead of l. Rows: n_eq eq. (13) | k Qg - V0 w = Q(0) | k Dg
+        # - V1 w = 0 | k eq. (12) merged with the trust region (both bound Q(u_j)) | 3k upper and
+        # 3k lower sides of eqs. (14)/(15) (x, y, theta) | 1 sigma | with the jerk bound: k D2g -
+        # V2 w = 0 | k upper and k lower sides of the jerk bound.
         iq, idq, isg = nw, nw + k, nw + 2 * k
-        self._iq, self._idq, self._isg = iq, idq, isg
-        nx = nw + 2 * k + 1
+        i2 = isg + 1
+        qp.iq, qp.isg = iq, isg
+        nx = nw + 2 * k + 1 + (k if jerk else 0)
         r0 = n_eq
-        self._rows_lift_q = slice(r0, r0 + k)
-        self._rows_lift_d = slice(r0 + k, r0 + 2 * k)
-        self._rows_speed = slice(r0 + 2 * k, r0 + 3 * k)
-        self._rows_up = slice(r0 + 3 * k, r0 + 6 * k)
-        self._rows_lo = slice(r0 + 6 * k, r0 + 9 * k)
-        self._row_sigma = r0 + 9 * k
-        m = self._row_sigma + 1
+        rows_lift_q = slice(r0, r0 + k)
+        rows_lift_d = slice(r0 + k, r0 + 2 * k)
+        qp.rows_speed = slice(r0 + 2 * k, r0 + 3 * k)
+        qp.rows_up = slice(r0 + 3 * k, r0 + 6 * k)
+        qp.rows_lo = slice(r0 + 6 * k, r0 + 9 * k)
+        row_sigma = r0 + 9 * k
+        rows_lift_2 = slice(row_sigma + 1, row_sigma + 1 + k)
+        qp.rows_jup = slice(row_sigma + 1 + k, row_sigma + 1 + 2 * k)
+        qp.rows_jlo = slice(row_sigma + 1 + 2 * k, row_sigma + 1 + 3 * k)
+        m = row_sigma + 1 + (3 * k if jerk else 0)
         A = np.zeros((m, nx))
         mask = np.zeros((m, nx), dtype=bool)
         eye = np.eye(k)
         A[0, idq] = 1.0  # Q'(0)
-        if n_eq == 2:
+        if config.terminal_acceleration_zero:
             A[1, idq + k - 1] = 1.0  # Q'(1)
-        A[self._rows_lift_q, iq : iq + k] = eye
-        A[self._rows_lift_q, :nw] = -self._V0
-        A[self._rows_lift_d, idq : idq + k] = eye
-        A[self._rows_lift_d, :nw] = -self._V1
+        A[rows_lift_q, iq : iq + k] = eye
+        A[rows_lift_q, :nw] = -self._V0
+        A[rows_lift_d, idq : idq + k] = eye
+        A[rows_lift_d, :nw] = -self._V1
+        if start_jerk:
+            A[n_eq - 1, :nw] = self._V2[0]  # Q''(0)
+            mask[n_eq - 1, :nw] = True
         mask[A != 0.0] = True
-        mask[self._rows_lift_q, :nw] = True
-        mask[self._rows_lift_d, :nw] = True
-        A[self._rows_speed, iq : iq + k] = eye
-        mask[self._rows_speed, iq : iq + k] = eye.astype(bool)
-        mask[self._rows_speed, isg] = True
+        mask[rows_lift_q, :nw] = True
+        mask[rows_lift_d, :nw] = True
+        A[qp.rows_speed, iq : iq + k] = eye
+        mask[qp.rows_speed, iq : iq + k] = eye.astype(bool)
+        mask[qp.rows_speed, isg] = True
         blk = np.tile(eye, (3, 1))  # row (constraint i, grid point j) -> grid point j
-        for rows in (self._rows_up, self._rows_lo):
+        for rows in (qp.rows_up, qp.rows_lo):
             mask[rows, iq : iq + k] = blk.astype(bool)
             mask[rows, idq : idq + k] = blk.astype(bool)
             mask[rows, isg] = True
             A[rows, iq : iq + k] = 2.0 * blk
-        A[self._row_sigma, isg] = 1.0
-        mask[self._row_sigma, isg] = True
-        a_rows, a_ptr, self._a_flat = _csc_pattern(mask)
+        A[row_sigma, isg] = 1.0
+        mask[row_sigma, isg] = True
+        if jerk:
+            A[rows_lift_2, i2 : i2 + k] = eye
+            A[rows_lift_2, :nw] = -self._V2
+            mask[rows_lift_2, i2 : i2 + k] = eye.astype(bool)
+            mask[rows_lift_2, :nw] = True
+            for rows in (qp.rows_jup, qp.rows_jlo):
+                for col in (iq, idq, i2):
+                    mask[rows, col : col + k] = eye.astype(bool)
+                mask[rows, isg] = True
+                A[rows, iq : iq + k] = 3.0 * eye  # tangent of exp(-3Q) (see _scp)
+        a_rows, a_ptr, a_flat = _csc_pattern(mask)
         pmask = np.zeros((nx, nx), dtype=bool)
         pmask[:nw, :nw] = np.triu(np.ones((nw, nw), dtype=bool))
         pmask[iq : iq + k, iq : iq + k] = eye.astype(bool)
         pmask[isg, isg] = True
-        p_rows, p_ptr, self._p_flat = _csc_pattern(pmask)
-        # OSQP's absolute dual tolerance is compared with the cost gradient, so the cost (eq. 11
-        # normalised by v_target^2, grid weights ~1/k) is multiplied by k to get O(1) entries.
-        self._fs = float(k)
+        p_rows, p_ptr, p_flat = _csc_pattern(pmask)
         P = np.zeros((nx, nx))
         P[isg, isg] = 1e-8  # keeps the sigma column strictly convex
         P[:nw, :nw] = 2.0 * self._fs * self._S
-        P[iq : iq + k, iq : iq + k] = np.diag(2.0 * self._fs * wq)
-        self._m, self._nx = m, nx
-        self._lo = np.zeros(m)
-        self._hi = np.zeros(m)
-        self._lo[self._row_sigma], self._hi[self._row_sigma] = 0.0, 1.0
-        self._lo[self._rows_up] = self._lo[self._rows_lo] = -np.inf
-        self._hi[self._rows_up] = self._hi[self._rows_lo] = 1.0
-        self._lo[self._rows_speed], self._hi[self._rows_speed] = -1.0, 1.0
+        P[iq : iq + k, iq : iq + k] = np.diag(2.0 * self._fs * self._wq)
+        qp.m, qp.nx = m, nx
+        qp.lo = np.zeros(m)
+        qp.hi = np.zeros(m)
+        qp.lo[row_sigma], qp.hi[row_sigma] = 0.0, 1.0
+        bound_rows = (qp.rows_up, qp.rows_lo, qp.rows_jup, qp.rows_jlo) if jerk else (qp.rows_up, qp.rows_lo)
+        for rows in bound_rows:
+            qp.lo[rows], qp.hi[rows] = -np.inf, 1.0
+        qp.lo[qp.rows_speed], qp.hi[qp.rows_speed] = -1.0, 1.0
         # Positions in the CSC data arrays of the entries that change between QPs, so that an
         # iteration writes only those (the sparsity pattern never changes).
         a_pos = np.full(m * nx, -1, dtype=np.int64)
-        a_pos[self._a_flat] = np.arange(self._a_flat.size)
+        a_pos[a_flat] = np.arange(a_flat.size)
         p_pos = np.full(nx * nx, -1, dtype=np.int64)
-        p_pos[self._p_flat] = np.arange(self._p_flat.size)
-        r_up = np.arange(self._rows_up.start, self._rows_up.stop)
-        r_lo = np.arange(self._rows_lo.start, self._rows_lo.stop)
-        r_sp = np.arange(self._rows_speed.start, self._rows_speed.stop)
+        p_pos[p_flat] = np.arange(p_flat.size)
+
+        def entries(rows: slice, col: np.ndarray | int) -> np.ndarray:
+            return a_pos[np.arange(rows.start, rows.stop) * nx + col]
+
         col_d = idq + np.tile(np.arange(k), 3)
-        self._ia_up = a_pos[r_up * nx + col_d]
-        self._ia_lo = a_pos[r_lo * nx + col_d]
-        self._ia_sig_up = a_pos[r_up * nx + isg]
-        self._ia_sig_lo = a_pos[r_lo * nx + isg]
-        self._ia_sig_sp = a_pos[r_sp * nx + isg]
-        self._ip_diag_q = p_pos[np.arange(iq, iq + k) * (nx + 1)]
-        self._Ax = A.ravel()[self._a_flat].copy()
-        self._Px = P.ravel()[self._p_flat].copy()
-        P_csc = sp.csc_matrix((self._Px.copy(), p_rows, p_ptr), shape=(nx, nx))
-        A_csc = sp.csc_matrix((self._Ax.copy(), a_rows, a_ptr), shape=(m, nx))
-        self._solver = osqp.OSQP()
-        self._solver.setup(P_csc, np.zeros(nx), A_csc, self._lo.copy(), self._hi.copy(),
-                           eps_abs=config.osqp_eps, eps_rel=config.osqp_eps, max_iter=config.osqp_max_iter,
-                           polishing=config.osqp_polish, warm_starting=True, verbose=False, rho=config.osqp_rho,
-                           adaptive_rho=False)
+        qp.ia_up, qp.ia_lo = entries(qp.rows_up, col_d), entries(qp.rows_lo, col_d)
+        qp.ia_sig_up, qp.ia_sig_lo = entries(qp.rows_up, isg), entries(qp.rows_lo, isg)
+        qp.ia_sig_sp = entries(qp.rows_speed, isg)
+        if jerk:
+            grid = np.arange(k)
+            qp.ia_jd = (entries(qp.rows_jup, idq + grid), entries(qp.rows_jlo, idq + grid))
+            qp.ia_j2 = (entries(qp.rows_jup, i2 + grid), entries(qp.rows_jlo, i2 + grid))
+            qp.ia_sig_j = (entries(qp.rows_jup, isg), entries(qp.rows_jlo, isg))
+        qp.ip_diag_q = p_pos[np.arange(iq, iq + k) * (nx + 1)]
+        qp.Ax = A.ravel()[a_flat].copy()
+        qp.Px = P.ravel()[p_flat].copy()
+        P_csc = sp.csc_matrix((qp.Px.copy(), p_rows, p_ptr), shape=(nx, nx))
+        A_csc = sp.csc_matrix((qp.Ax.copy(), a_rows, a_ptr), shape=(m, nx))
+        qp.solver = osqp.OSQP()
+        qp.solver.setup(P_csc, np.zeros(nx), A_csc, qp.lo.copy(), qp.hi.copy(),
+                        eps_abs=config.osqp_eps, eps_rel=config.osqp_eps, max_iter=config.osqp_max_iter,
+                        polishing=config.osqp_polish, warm_starting=True, verbose=False, rho=config.osqp_rho,
+                        adaptive_rho=False)
+        return qp
 
     @property
     def u_grid(self) -> np.ndarray:
@@ -610,23 +744,32 @@ class TimeScaler:
         g = np.exp(2.0 * Q) * geo["inv_lim"][:, None] * (geo["p"] + geo["qd"] * (self._V1 @ w))
         return g, Q
 
+    def _jerk_values(self, w: np.ndarray, geo: dict) -> np.ndarray:
+        """Normalised jerk j / jerk_max (k,) at the grid (:func:`path_jerk`; |h| <= 1 is feasible)."""
+        Q = geo["q0"] + self._V0 @ w
+        return geo["inv_jmax"] * path_jerk(Q, self._V1 @ w, self._V2 @ w, geo["s"], geo["ds"], geo["dds"])
+
     def _merit(self, w: np.ndarray, geo: dict) -> tuple[float, float]:
-        """Exact-penalty merit phi and the max relative violation of eqs. (12), (14), (15)."""
+        """Exact-penalty merit phi and the max relative violation of eqs. (12), (14), (15) (and the jerk bound)."""
         g, Q = self._constraint_values(w, geo)
         r = geo["s_over_vt"] * np.exp(Q) - 1.0
         obj = float(self._wq @ (r * r)) + float(w @ self._S @ w)
         viol = max(float(np.max(np.abs(g))) - 1.0, float(np.max(Q - geo["log_cap"])), 0.0)
+        if "inv_jmax" in geo:
+            viol = max(viol, float(np.max(np.abs(self._jerk_values(w, geo)))) - 1.0)
         return obj + self.config.penalty_weight * viol, viol
 
     # ---- main entry -------------------------------------------------------------------------
 
     def solve(self, path: Sequence[np.ndarray] | np.ndarray, *, v0: float, a0: float, v_target: float,
-              limits: TimeScalingLimits | None = None) -> TimeScalingResult:
+              limits: TimeScalingLimits | None = None, start_jerk: float | None = None) -> TimeScalingResult:
         """Time-scale ``path`` ([X, X', X'', X'''] at :attr:`u_grid`) by SCP on eqs. (8)-(15).
 
         ``v0`` [m/s] > 0 and ``a0`` [m/s^2] are the ego's current speed and longitudinal
         acceleration (eq. 13), ``v_target`` > 0 the speed of eqs. (11)-(12), e.g. ``s *
-        v_current``. ``limits`` overrides the scaler's limits for this call.
+        v_current``. ``limits`` overrides the scaler's limits for this call (``jerk_max`` adds the
+        jerk bound). ``start_jerk`` [m/s^3] (extension of eq. 13, default None = free) also fixes
+        the slope of the acceleration at ``u0``, so that consecutive plans join with continuous jerk.
         """
         limits = self.limits if limits is None else limits
         if not isinstance(limits, TimeScalingLimits):
@@ -634,37 +777,58 @@ class TimeScaler:
         v0 = _check_scalar("v0", v0, positive=True)
         a0 = _check_scalar("a0", a0)
         v_target = _check_scalar("v_target", v_target, positive=True)
+        j0 = None if start_jerk is None else _check_scalar("start_jerk", start_jerk)
         arr = _check_path(path, self._k)
         # Extreme inputs (e.g. a0 >> 0 at v0 ~ 0 needs Q'(0) ~ a0 |X'| / v0^2) can overflow exp(Q);
         # such profiles are rejected by the merit (non-finite) instead of raising or warning.
         with np.errstate(over="ignore", invalid="ignore"):
-            return self._solve_checked(arr, v0, a0, v_target, limits)
+            return self._solve_checked(arr, v0, a0, v_target, limits, j0)
 
-    def _solve_checked(self, arr: np.ndarray, v0: float, a0: float, v_target: float,
-                       limits: TimeScalingLimits) -> TimeScalingResult:
-        """Body of :meth:`solve` after input validation."""
+    def _solve_checked(self, arr: np.ndarray, v0: float, a0: float, v_target: float,  # noqa: C901
+                       limits: TimeScalingLimits, j0: float | None = None) -> TimeScalingResult:
+        """Body of :meth:`solve` after input validation (start conditions, start-state checks)."""
         cfg = self.config
         dX, ddX, dddX = arr[1], arr[2], arr[3]
         s, ds = speed_derivatives(dX, ddX)
         _, dth, ddth = heading_derivatives(dX, ddX, dddX)
+        jmax = limits.jerk_max
         v_cap = min(v_target, limits.v_max)
         speed_bound = max(v_cap, v0)  # see module docstring: eq. (12) cannot hold at u0 if v0 > v_cap
+        if jmax is not None:  # with bounded jerk the speed still rises by a0^2 / (2 jerk_max) while a0 > 0 fades
+            speed_bound = max(speed_bound, v0 + max(a0, 0.0) ** 2 / (2.0 * jmax))
         lim = np.array([limits.ax_max, limits.ay_max, limits.alpha_max])
-        # eq. (13): Q(0) and Q'(0) from (v0, a0); optional Q'(1) for a(u_f) = 0.
-        q0 = math.log(v0 / s[0])
-        dq0 = (a0 * math.exp(-2.0 * q0) - ds[0]) / s[0]
-        dqf = -ds[-1] / s[-1]
-        bc = np.array([dq0, dqf])[: self._n_eq]
         geo = {
-            "q0": q0,
             "p": np.stack([ddX[:, 0], ddX[:, 1], ddth]),
             "qd": np.stack([dX[:, 0], dX[:, 1], dth]),
             "inv_lim": 1.0 / lim,
             "s_over_vt": s / v_target,
             "log_cap": np.log(speed_bound / s),
         }
+        q0 = math.log(v0 / s[0])
+        if cfg.project_start_state:
+            a0 = _project_start_acceleration(a0, q0, s[0], ds[0], geo["p"][:, 0], geo["qd"][:, 0], lim,
+                                             cfg.feasibility_tolerance)
+        # eq. (13): Q(0) and Q'(0) from (v0, a0); optional Q'(1) for a(u_f) = 0.
+        dq0 = (a0 * math.exp(-2.0 * q0) - ds[0]) / s[0]
+        dqf = -ds[-1] / s[-1]
+        bc = np.array([dq0, dqf])[: 2 if cfg.terminal_acceleration_zero else 1]
+        geo["q0"] = q0
+        geo["a0"] = a0
+        if jmax is not None or j0 is not None:
+            geo["s"], geo["ds"] = s, ds
+            geo["dds"] = speed_second_derivative(dX, ddX, dddX)
+        if jmax is not None:
+            geo["inv_jmax"] = 1.0 / jmax
+            if j0 is not None and cfg.project_start_state:
+                j0 = float(np.clip(j0, -jmax, jmax))
+        if j0 is not None:
+            # extension of eq. (13): jerk(u0) = j0 fixes Q''(0) (path_jerk solved for Q'').
+            dq20 = (j0 * math.exp(-3.0 * q0) - 2.0 * s[0] * dq0**2 - 3.0 * ds[0] * dq0 - geo["dds"][0]) / s[0]
+            bc = np.append(bc, dq20)
+        geo["j0"] = j0
+        qp = self._qp(jmax is not None, j0 is not None)
         # Constant-speed v0 profile, the least-squares best fit under eq. (13) (exact at u0).
-        w = self._fit_y @ (math.log(v0) - np.log(s) - q0) + self._fit_e @ bc
+        w = qp.fit_y @ (math.log(v0) - np.log(s) - q0) + qp.fit_e @ bc
 
         start_g = math.exp(2.0 * q0) * (geo["p"][:, 0] + geo["qd"][:, 0] * dq0) / lim
         if np.max(np.abs(start_g)) > 1.0 + cfg.feasibility_tolerance:
@@ -672,21 +836,26 @@ class TimeScaler:
             worst = int(np.argmax(np.abs(start_g)))
             reason = (f"start state (v0={v0:.3f} m/s, a0={a0:.3f} m/s^2) violates eq. (14)/(15) at u0: "
                       f"|{names[worst]}| = {abs(start_g[worst]) * lim[worst]:.3f} > {lim[worst]:.3f}")
-            return self._result(w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", reason,
+            return self._result(qp, w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", reason,
+                                converged=False)
+        if jmax is not None and j0 is not None and abs(j0) > jmax * (1.0 + cfg.feasibility_tolerance):
+            reason = f"start jerk {j0:.3f} m/s^3 exceeds jerk_max {jmax:.3f} m/s^3 at u0"
+            return self._result(qp, w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", reason,
                                 converged=False)
 
-        return self._scp(w, bc, geo, lim, v_target, speed_bound, limits)
+        return self._scp(qp, w, bc, geo, lim, v_target, speed_bound, limits)
 
     def _scp(  # noqa: C901 (one SCP iteration: QP update, line search, trust region, stopping tests)
-        self, w: np.ndarray, bc: np.ndarray, geo: dict, lim: np.ndarray, v_target: float,
+        self, qp: _QP, w: np.ndarray, bc: np.ndarray, geo: dict, lim: np.ndarray, v_target: float,
         speed_bound: float, limits: TimeScalingLimits,
     ) -> TimeScalingResult:
         """SCP loop from the eq.-(13)-consistent initial coefficients ``w`` (see class docstring)."""
         cfg = self.config
         k, nw = self._k, self._nw
-        V0, V1, wq, S = self._V0, self._V1, self._wq, self._S
-        lo, hi, Ax, Px = self._lo, self._hi, self._Ax, self._Px
-        iq, isg, fs = self._iq, self._isg, self._fs
+        V0, V1, V2, wq, S = self._V0, self._V1, self._V2, self._wq, self._S
+        lo, hi, Ax, Px = qp.lo, qp.hi, qp.Ax, qp.Px
+        iq, isg, fs = qp.iq, qp.isg, self._fs
+        solver = qp.solver
         q0 = geo["q0"]
         mu = cfg.penalty_weight
         ba = 1.0 - cfg.constraint_margin  # grid bound of the QP rows of eqs. (14)/(15)
@@ -697,19 +866,20 @@ class TimeScaler:
         # column with a cost but no entries would only spoil OSQP's scaling).
         relax = cfg.constraint_margin + 0.5 * cfg.feasibility_tolerance
         p_acc, qd_acc, inv_lim = geo["p"], geo["qd"], geo["inv_lim"][:, None]
-        rows_up, rows_lo, rows_speed = self._rows_up, self._rows_lo, self._rows_speed
+        rows_up, rows_lo, rows_speed = qp.rows_up, qp.rows_lo, qp.rows_speed
         q_cols = slice(iq, iq + k)
-        q_vec = np.zeros(self._nx)
+        q_vec = np.zeros(qp.nx)
+        jerk = qp.jerk
 
         phi, viol = self._merit(w, geo)
         if not math.isfinite(phi):
-            return self._result(w, geo, lim, v_target, speed_bound, limits, 0, "infeasible",
+            return self._result(qp, w, geo, lim, v_target, speed_bound, limits, 0, "infeasible",
                                 "the eq. (13) start state cannot be fitted by exp(Q(u)) without overflow", False)
         delta = cfg.trust_region_initial
         lam = cfg.proximal_weight
         eps = cfg.osqp_eps_initial
-        self._solver.update_settings(eps_abs=eps, eps_rel=0.1 * eps)
-        warm_y = np.zeros(self._m)
+        solver.update_settings(eps_abs=eps, eps_rel=0.1 * eps)
+        warm_y = np.zeros(qp.m)
         status, reason = "max_iterations", f"no convergence within {cfg.max_iterations} SCP iterations"
         converged = False
 
@@ -719,7 +889,7 @@ class TimeScaler:
             if eps <= cfg.osqp_eps:
                 return False
             eps = max(eps * 0.1, cfg.osqp_eps)
-            self._solver.update_settings(eps_abs=eps, eps_rel=0.1 * eps)
+            solver.update_settings(eps_abs=eps, eps_rel=0.1 * eps)
             return True
 
         it = stuck = 0
@@ -735,33 +905,37 @@ class TimeScaler:
             scale = np.exp(2.0 * Q) * inv_lim  # 1 / L_bar, (3, k)
             g = scale * (p_acc + qd_acc * (V1 @ w))  # current normalised values, (3, k)
             coef = (scale * qd_acc).ravel()
-            Ax[self._ia_up] = coef
-            Ax[self._ia_lo] = -coef
+            Ax[qp.ia_up] = coef
+            Ax[qp.ia_lo] = -coef
             ex_up = np.maximum(g - ba, 0.0).ravel()
             ex_lo = np.maximum(-g - ba, 0.0).ravel()
             ex_speed = np.maximum(Q - log_cap_qp, 0.0)
             hi[rows_up] = ba - g.ravel() + np.minimum(ex_up, relax)
             hi[rows_lo] = ba + g.ravel() + np.minimum(ex_lo, relax)
             ex_up, ex_lo, ex_speed = (np.maximum(e - relax, 0.0) for e in (ex_up, ex_lo, ex_speed))
-            Ax[self._ia_sig_up] = -ex_up  # at sigma = 1 the current point satisfies every row
-            Ax[self._ia_sig_lo] = -ex_lo
-            Ax[self._ia_sig_sp] = -ex_speed
-            q_vec[isg] = fs * mu if (ex_up.any() or ex_lo.any() or ex_speed.any()) else 0.0
+            Ax[qp.ia_sig_up] = -ex_up  # at sigma = 1 the current point satisfies every row
+            Ax[qp.ia_sig_lo] = -ex_lo
+            Ax[qp.ia_sig_sp] = -ex_speed
+            elastic = ex_up.any() or ex_lo.any() or ex_speed.any()
+            if jerk:
+                h, cd, c2, elastic_j = self._jerk_rows(qp, w, Q, geo, ba, relax)
+                elastic = elastic or elastic_j
+            q_vec[isg] = fs * mu if elastic else 0.0
             # eq. (12) and the trust region, both on dQ(u_j).
             lo[rows_speed] = -delta - ex_speed  # keeps lo <= hi and sigma = 1, dQ = 0 feasible
             hi[rows_speed] = np.maximum(np.minimum(delta, log_cap_qp - Q), np.minimum(0.0, relax + log_cap_qp - Q))
             # Gauss-Newton of eq. (11): r = bbar (1 + dQ) - 1; proximal (Levenberg-Marquardt)
             # term lam * mean_j dQ_j^2 damps the step and conditions the QP for ADMM.
             bbar = geo["s_over_vt"] * np.exp(Q)
-            Px[self._ip_diag_q] = 2.0 * fs * wq * bbar * bbar + 2.0 * lam
+            Px[qp.ip_diag_q] = 2.0 * fs * wq * bbar * bbar + 2.0 * lam
             q_vec[q_cols] = 2.0 * fs * wq * bbar * (bbar - 1.0)
             q_vec[:nw] = 2.0 * fs * (S @ w)
             if not _valid_qp_data(q_vec, Px, Ax, lo, hi):  # OSQP would reject it (and print an error)
                 status, reason = "qp_failed", "non-finite QP data or a lower bound above its upper bound"
                 break
-            self._solver.update(q=q_vec, l=lo, u=hi, Px=Px, Ax=Ax)
-            self._solver.warm_start(x=np.zeros(self._nx), y=warm_y)
-            res = self._solver.solve(raise_error=False)
+            solver.update(q=q_vec, l=lo, u=hi, Px=Px, Ax=Ax)
+            solver.warm_start(x=np.zeros(qp.nx), y=warm_y)
+            res = solver.solve(raise_error=False)
             x = res.x
             if res.info.status_val not in _SOLVED or x is None or not np.all(np.isfinite(x)):
                 delta *= 0.25
@@ -773,9 +947,11 @@ class TimeScaler:
             # Only a QP solved to tolerance can certify stationarity; a truncated ADMM run
             # (max_iter) still gives a usable step for the line search below.
             qp_exact = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-            dw = x[:nw] + self._E_pinv @ (-(self._E @ x[:nw]))  # keep eq. (13) exact, not to OSQP tolerance
+            dw = x[:nw] + qp.E_pinv @ (-(qp.E @ x[:nw]))  # keep eq. (13) exact, not to OSQP tolerance
             dQ = V0 @ dw
             g_step = scale * qd_acc * (V1 @ dw)
+            if jerk:
+                h_step = cd * (V1 @ dw) + c2 * (V2 @ dw)
             step = float(np.max(np.abs(dQ)))
             # Backtracking along the QP step on the exact-penalty merit; the convex model's
             # prediction uses the violation of the convex restriction (an upper bound).
@@ -786,6 +962,8 @@ class TimeScaler:
                 w_t = w + t * dw
                 viol_lin = max(float(np.max(np.abs(g + t * g_step) + 2.0 * t * dQ)) - 1.0,
                                float(np.max(Q + t * dQ - log_cap)), 0.0)
+                if jerk:
+                    viol_lin = max(viol_lin, float(np.max(np.abs(h + t * h_step) + 3.0 * t * dQ)) - 1.0)
                 predicted = phi - (float(wq @ (r_lin * r_lin)) + float(w_t @ S @ w_t) + mu * viol_lin)
                 if predicted <= 1e-9 + 1e-6 * phi:
                     break
@@ -825,14 +1003,45 @@ class TimeScaler:
                 if not tighten():
                     converged = True
                     break
-        return self._result(w, geo, lim, v_target, speed_bound, limits, it, status, reason, converged)
+        return self._result(qp, w, geo, lim, v_target, speed_bound, limits, it, status, reason, converged)
+
+    def _jerk_rows(self, qp: _QP, w: np.ndarray, Q: np.ndarray, geo: dict, ba: float, relax: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """Write the jerk rows of the QP at the current point; the normalised jerk h (k,), the row
+        coefficients cd, c2 (k,) of dQ', dQ'' and whether the elastic sigma is needed.
+
+        Jerk bound (extension of eqs. 11-15): ``|s Q'' + 2 s Q'^2 + 3 s' Q' + s''| <= jerk_max
+        exp(-3Q)`` (:func:`path_jerk`). As for eq. (14), the right side is replaced by its tangent
+        ``R_bar (1 - 3 (Q - Q_bar))``, ``R_bar = jerk_max exp(-3 Q_bar)`` (an under-estimate), and
+        the left side by its linearisation in ``(Q', Q'')``; rows divided by ``R_bar``:
+        ``+-(h_bar + cd dQ' + c2 dQ'') + 3 dQ <= ba`` with ``cd = (4 s Q_bar' + 3 s') / R_bar``,
+        ``c2 = s / R_bar``. The left side is convex in ``Q'`` (``2 s Q'^2``, ``s > 0``), so its
+        linearisation under-estimates it: the lower side is a convex restriction (every QP point
+        satisfies it), the upper side is exceeded by at most ``2 s dQ'^2 / R_bar``, which the line
+        search on the exact merit rejects.
+        """
+        dQ1, dQ2 = self._V1 @ w, self._V2 @ w
+        s, ds = geo["s"], geo["ds"]
+        sj = np.exp(3.0 * Q) * geo["inv_jmax"]  # 1 / R_bar
+        h = sj * (s * dQ2 + 2.0 * s * dQ1 * dQ1 + 3.0 * ds * dQ1 + geo["dds"])
+        cd = sj * (4.0 * s * dQ1 + 3.0 * ds)
+        c2 = sj * s
+        qp.Ax[qp.ia_jd[0]], qp.Ax[qp.ia_jd[1]] = cd, -cd
+        qp.Ax[qp.ia_j2[0]], qp.Ax[qp.ia_j2[1]] = c2, -c2
+        ex_up = np.maximum(h - ba, 0.0)
+        ex_lo = np.maximum(-h - ba, 0.0)
+        qp.hi[qp.rows_jup] = ba - h + np.minimum(ex_up, relax)
+        qp.hi[qp.rows_jlo] = ba + h + np.minimum(ex_lo, relax)
+        ex_up, ex_lo = np.maximum(ex_up - relax, 0.0), np.maximum(ex_lo - relax, 0.0)
+        qp.Ax[qp.ia_sig_j[0]], qp.Ax[qp.ia_sig_j[1]] = -ex_up, -ex_lo
+        return h, cd, c2, bool(ex_up.any() or ex_lo.any())
 
     def _control_points(self, w: np.ndarray, q0: float) -> np.ndarray:
         """Bezier control points of Q (degree l) from Q(0) and the Legendre coefficients of Q'."""
         d = self._Td @ w  # Bezier points of Q' (degree l - 1)
         return q0 + np.concatenate(([0.0], np.cumsum(d) / self.config.degree))
 
-    def _result(self, w: np.ndarray, geo: dict, lim: np.ndarray, v_target: float, speed_bound: float,
+    def _result(self, qp: _QP, w: np.ndarray, geo: dict, lim: np.ndarray, v_target: float, speed_bound: float,
                 limits: TimeScalingLimits, iterations: int, status: str, reason: str,
                 converged: bool) -> TimeScalingResult:
         g, Q = self._constraint_values(w, geo)
@@ -845,15 +1054,19 @@ class TimeScaler:
             "eq15_alpha": max(float(excess[2]), 0.0),
         }
         rel = max(float(np.max(np.abs(g))) - 1.0, float(np.max(v / speed_bound)) - 1.0, 0.0)
+        if qp.jerk:
+            h = np.max(np.abs(self._jerk_values(w, geo)))
+            residuals["jerk"] = max(float(h - 1.0) * limits.jerk_max, 0.0)
+            rel = max(rel, float(h) - 1.0)
         feasible = rel <= self.config.feasibility_tolerance
         if converged and feasible:
             status, reason = "converged", ""
         elif not feasible and status != "start_infeasible":
             cause = "at a stationary point" if converged else f"({status}: {reason})"
             reason = (f"SCP stopped {cause} with a max relative violation of "
-                      f"eqs. (12)/(14)/(15) of {rel:.3g} > feasibility_tolerance "
-                      f"{self.config.feasibility_tolerance}: the path cannot be driven from (v0, a0) within "
-                      f"the limits")
+                      f"eqs. (12)/(14)/(15){' and the jerk bound' if qp.jerk else ''} of {rel:.3g} > "
+                      f"feasibility_tolerance {self.config.feasibility_tolerance}: the path cannot be driven "
+                      f"from (v0, a0) within the limits")
             status = "infeasible"
         r = v - v_target
         c = self._control_points(w, geo["q0"])
@@ -872,4 +1085,6 @@ class TimeScaler:
             speed_bound=speed_bound,
             limits=limits,
             u_grid=self._u,
+            start_acceleration=geo["a0"],
+            start_jerk=geo["j0"],
         )

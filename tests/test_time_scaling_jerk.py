@@ -1,0 +1,287 @@
+"""Tests of the opt-in extensions of planners.time_scaling (issue 19): the jerk bound, the start
+jerk (eq. 13 extended), the start-state projection, and that the defaults are today's solver.
+
+Independent references: the jerk expression against triple finite differences of positions x(t),
+y(t) with t(u) from scipy quadrature of exp(-Q) (no chain rule from the module), and against finite
+differences of the executed a(t); time optimality against toppra (tests/test_time_scaling.py);
+the default solver against a fixture written by the committed solver before the extension.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.polynomial import Polynomial
+from scipy.integrate import cumulative_simpson
+from test_time_scaling import LIMITS, derivs, feasible_cases, lane_change, mid_manoeuvre_path
+
+from planners.bezier import bezier_derivative_matrix
+from planners.time_scaling import (
+    TimeScaler,
+    TimeScalingConfig,
+    TimeScalingLimits,
+    path_jerk,
+    speed_derivatives,
+    speed_second_derivative,
+)
+
+JERK_MAX = 4.0  # [m/s^3] about nuPlan's longitudinal jerk bound (4.13)
+
+# The jerk bound holds at the 50 solve-grid points to OSQP tolerance; between them the jerk,
+# which involves Q'', overshoots more than eq. (14) does. Measured on a 10x finer grid over the 24
+# feasible suite lane changes at 4 m/s^3: median 1.5 %, max 20.3 % (a smoothness_weight of 1e-3
+# brings the max to 1.2 % at +4 % median traversal time).
+JERK_FINE_TOL = 0.25
+FINE_GRID_TOL = 0.05  # eqs. (12), (14), (15) between grid points, as in tests/test_time_scaling.py
+REFERENCE = Path(__file__).parent / "data" / "time_scaling_reference.npz"
+
+
+@pytest.fixture(scope="module")
+def scaler() -> TimeScaler:
+    return TimeScaler(TimeScalingConfig(), LIMITS)
+
+
+def limits_with(v_max: float, jerk_max: float | None) -> TimeScalingLimits:
+    return TimeScalingLimits(v_max=v_max, ax_max=LIMITS.ax_max, ay_max=LIMITS.ay_max, alpha_max=LIMITS.alpha_max,
+                             jerk_max=jerk_max)
+
+
+def random_path(rng: np.random.Generator) -> tuple[Polynomial, Polynomial]:
+    """A random regular planar quintic: x increasing (30-80 m), y a random lane-change-like wiggle."""
+    length = rng.uniform(30.0, 80.0)
+    px = Polynomial([0.0, length, *rng.uniform(-0.15, 0.15, 2) * length])
+    py = Polynomial(rng.uniform(-4.0, 4.0, 6) * np.array([0.0, 1.0, 1.0, 1.0, 1.0, 1.0]))
+    return px, py
+
+
+# --------------------------------------------------------------------------------------------
+# The jerk expression
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_path_jerk_matches_triple_finite_differences_of_positions(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    px, py = random_path(rng)
+    q = Polynomial(rng.normal(0.0, 1.0, 5) * np.array([0.3, 0.8, 0.6, 0.4, 0.3]) + np.array([-1.5, 0, 0, 0, 0]))
+    u = np.linspace(0.0, 1.0, 4001)  # finer: round-off of the triple difference dominates
+    t = cumulative_simpson(np.exp(-q(u)), x=u, initial=0.0)  # t(u) = int du / udot, eq. (8)
+    x, y = px(u), py(u)
+    vx, vy = np.gradient(x, t, edge_order=2), np.gradient(y, t, edge_order=2)
+    a_fd = np.gradient(np.hypot(vx, vy), t, edge_order=2)
+    j_fd = np.gradient(a_fd, t, edge_order=2)
+    _, dX, ddX, dddX = derivs(px, py, u)
+    s, ds = speed_derivatives(dX, ddX)
+    j = path_jerk(q(u), q.deriv(1)(u), q.deriv(2)(u), s, ds, speed_second_derivative(dX, ddX, dddX))
+    inner = slice(20, -20)
+    scale = np.abs(j[inner]).max()
+    assert scale > 0.1
+    np.testing.assert_allclose(j_fd[inner], j[inner], atol=2e-3 * scale + 1e-3)
+
+
+def test_speed_second_derivative_matches_finite_differences() -> None:
+    px, py = mid_manoeuvre_path()
+    u, h = np.linspace(0.05, 0.95, 50), 1e-4
+    _, dX, ddX, dddX = derivs(px, py, u)
+    sp = lambda uu: np.hypot(px.deriv(1)(uu), py.deriv(1)(uu))  # noqa: E731
+    np.testing.assert_allclose(speed_second_derivative(dX, ddX, dddX), (sp(u + h) - 2 * sp(u) + sp(u - h)) / h**2,
+                               rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("jerk_max", [None, JERK_MAX])
+def test_result_jerk_matches_the_executed_acceleration(scaler: TimeScaler, jerk_max: float | None) -> None:
+    for case in feasible_cases()[:4]:
+        px, py = lane_change(case["L"], case["d"], case["a"], case["b"])
+        res = scaler.solve(derivs(px, py, scaler.u_grid), v0=case["v0"], a0=0.3, v_target=case["vt"],
+                           limits=limits_with(case["vt"], jerk_max))
+        assert res.feasible, res.reason
+        u = np.linspace(0.0, 1.0, 4001)
+        tr = res.trajectory(u, derivs(px, py, u))
+        j_fd = np.gradient(tr.a, tr.t, edge_order=2)
+        j = res.jerk(u, derivs(px, py, u))
+        np.testing.assert_allclose(j_fd[5:-5], j[5:-5], atol=2e-3 * np.abs(j).max() + 1e-3)
+
+
+# --------------------------------------------------------------------------------------------
+# The jerk bound in the SCP
+# --------------------------------------------------------------------------------------------
+
+
+def test_jerk_bound_holds_on_a_10x_finer_grid_and_costs_time(scaler: TimeScaler) -> None:
+    """24 feasible suite lane changes: the bound holds on the fine grid (within JERK_FINE_TOL), the
+    other bounds still hold, and the plan is never faster than without the bound or than toppra's
+    time-optimal one without it (same constraint set otherwise)."""
+    cases = feasible_cases()
+    assert len(cases) >= 20
+    m = 10 * scaler.config.n_points
+    u = np.linspace(0.0, 1.0, m)
+    for case in cases:
+        px, py = lane_change(case["L"], case["d"], case["a"], case["b"])
+        path = derivs(px, py, scaler.u_grid)
+        free = scaler.solve(path, v0=case["v0"], a0=0.0, v_target=case["vt"], limits=limits_with(case["vt"], None))
+        res = scaler.solve(path, v0=case["v0"], a0=0.0, v_target=case["vt"],
+                           limits=limits_with(case["vt"], JERK_MAX))
+        assert res.feasible, (case, res.reason)
+        assert res.residuals["jerk"] <= 1e-3 * JERK_MAX
+        fine = derivs(px, py, u)
+        assert np.abs(res.jerk(u, fine)).max() <= JERK_MAX * (1 + JERK_FINE_TOL)
+        tr = res.trajectory(u, fine)
+        assert np.abs(np.gradient(tr.a, tr.t)).max() <= JERK_MAX * (1 + JERK_FINE_TOL + 0.02)
+        vx, vy = np.gradient(tr.x, tr.t, edge_order=2), np.gradient(tr.y, tr.t, edge_order=2)
+        assert np.abs(np.gradient(vx, tr.t, edge_order=2)).max() <= LIMITS.ax_max * (1 + FINE_GRID_TOL)
+        assert np.abs(np.gradient(vy, tr.t, edge_order=2)).max() <= LIMITS.ay_max * (1 + FINE_GRID_TOL)
+        assert np.hypot(vx, vy).max() <= case["vt"] * (1 + 2e-3)
+        assert res.traversal_time >= free.traversal_time * (1 - 1e-3)
+        assert res.traversal_time >= case["T_ref"] * (1 - 0.01)
+
+
+def test_acceleration_phase_ends_at_the_speed_cap_without_a_step() -> None:
+    """Straight 100 m from 10 m/s (a0 = 1) to a 15 m/s cap: unbounded, the acceleration falls from
+    ax_max to 0 at the cap at 8.3 m/s^3 (measured); with jerk_max = 2 its slope stays within the bound."""
+    sc = TimeScaler(TimeScalingConfig(), LIMITS)
+    px, py = Polynomial([0.0, 100.0]), Polynomial([0.0])
+    u = np.linspace(0.0, 1.0, 2001)
+    fine = derivs(px, py, u)
+    jerks = {}
+    for jerk_max in (None, 2.0):
+        res = sc.solve(derivs(px, py, sc.u_grid), v0=10.0, a0=1.0, v_target=15.0, limits=limits_with(15.0, jerk_max))
+        assert res.success, res.reason
+        tr = res.trajectory(u, fine)
+        assert tr.v.max() <= 15.0 * (1 + 2e-3) and tr.v[-1] >= 14.5
+        assert tr.a.max() >= 0.95 * LIMITS.ax_max  # it does accelerate at the limit
+        assert abs(tr.a[-1]) <= 0.1  # and ends the phase at the cap
+        jerks[jerk_max] = np.abs(np.diff(tr.a) / np.diff(tr.t)).max()
+    assert jerks[None] > 3 * 2.0
+    assert jerks[2.0] <= 2.0 * (1 + JERK_FINE_TOL)
+
+
+# --------------------------------------------------------------------------------------------
+# Start jerk (eq. 13 extended) and the start-state projection
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("jerk_max", [None, JERK_MAX])
+@pytest.mark.parametrize("shape, v0, a0, j0", [("lane_change", 12.0, 0.5, -1.5), ("lane_change", 14.0, -1.0, 2.0),
+                                               ("mid_manoeuvre", 13.0, 1.0, 0.0), ("mid_manoeuvre", 11.0, 0.0, 3.0)])
+def test_start_jerk_is_matched(scaler: TimeScaler, shape: str, v0: float, a0: float, j0: float,
+                               jerk_max: float | None) -> None:
+    px, py = lane_change(50.0, 3.5) if shape == "lane_change" else mid_manoeuvre_path()
+    res = scaler.solve(derivs(px, py, scaler.u_grid), v0=v0, a0=a0, v_target=16.0, start_jerk=j0,
+                       limits=limits_with(20.0, jerk_max))
+    assert res.feasible, res.reason
+    assert res.start_jerk == j0 and res.start_acceleration == a0
+    u = np.linspace(0.0, 1.0, 4001)
+    fine = derivs(px, py, u)
+    assert res.jerk(u[:1], [d[:1] for d in fine])[0] == pytest.approx(j0, abs=1e-6)
+    tr = res.trajectory(u, fine)
+    assert tr.v[0] == pytest.approx(v0, rel=1e-9) and tr.a[0] == pytest.approx(a0, abs=1e-6)
+    near = np.linspace(0.0, 2e-5, 3)  # the free jerk varies fast after u0: difference on a tiny step
+    tr0 = res.trajectory(near, derivs(px, py, near))
+    j_fd = (-3 * tr0.a[0] + 4 * tr0.a[1] - tr0.a[2]) / (tr0.t[2] - tr0.t[0])  # one-sided, 2nd order
+    assert j_fd == pytest.approx(j0, abs=0.02)
+    free = scaler.solve(derivs(px, py, scaler.u_grid), v0=v0, a0=a0, v_target=16.0, limits=limits_with(20.0, jerk_max))
+    assert free.start_jerk is None
+
+
+def test_start_jerk_beyond_the_bound_is_start_infeasible_unless_projected() -> None:
+    px, py = lane_change(50.0, 3.5)
+    for project in (False, True):
+        sc = TimeScaler(TimeScalingConfig(project_start_state=project), LIMITS)
+        res = sc.solve(derivs(px, py, sc.u_grid), v0=12.0, a0=0.0, v_target=16.0, start_jerk=-6.0,
+                       limits=limits_with(20.0, JERK_MAX))
+        if project:
+            assert res.feasible and res.start_jerk == -JERK_MAX, res.reason
+        else:
+            assert res.status == "start_infeasible" and "jerk" in res.reason
+
+
+def braking_candidate(scaler: TimeScaler) -> list[np.ndarray]:
+    """The replan after a SLOW-DOWN brake at exactly -ax_max, mid-curve (heading 0.05 rad, curvature
+    0.01 1/m): the centripetal term makes |xddot| > ax_max at u0, so eq. (14) fails at the start."""
+    from planners import primitives
+    from planners.trajectory import EgoState
+
+    ego = EgoState(0.0, 0.0, 0.05, 12.0, acceleration=-3.0, curvature=0.01)
+    family = primitives.candidate_family(ego, 0.0, 4.0, 30.0, primitives.PrimitiveConfig())
+    return [a[0] for a in family.subset([1]).derivatives(scaler.u_grid, 3)]
+
+
+def test_brake_at_the_limit_is_start_infeasible_by_default_and_solved_with_projection() -> None:
+    plain = TimeScaler(TimeScalingConfig(), LIMITS)
+    res = plain.solve(braking_candidate(plain), v0=12.0, a0=-3.0, v_target=15.0)
+    assert res.status == "start_infeasible" and "ax" in res.reason
+    sc = TimeScaler(TimeScalingConfig(project_start_state=True), LIMITS)
+    path = braking_candidate(sc)
+    res = sc.solve(path, v0=12.0, a0=-3.0, v_target=15.0)
+    assert res.success, res.reason
+    assert -3.0 < res.start_acceleration < -2.9  # the nearest a0 meeting eq. (14) at u0
+    dX, ddX = path[1][:1], path[2][:1]
+    s, ds = speed_derivatives(dX, ddX)
+    q0, dq0 = res.q(np.zeros(1))[0], res.q(np.zeros(1), 1)[0]
+    ax0 = math.exp(2 * q0) * (ddX[0, 0] + dX[0, 0] * dq0)  # eq. (14) at u0
+    assert abs(ax0) <= LIMITS.ax_max * (1 + 1e-9)
+    assert math.exp(2 * q0) * (s[0] * dq0 + ds[0]) == pytest.approx(res.start_acceleration, abs=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# Defaults: today's solver, bit for bit
+# --------------------------------------------------------------------------------------------
+
+
+def reference_problems():
+    """The problems of tests/data/time_scaling_reference.npz: written by the committed solver at
+    bd2b403 (before the extensions) on (path, L, d, a, b, v0, a0, v_target, terminal_acceleration_zero)."""
+    ref = np.load(REFERENCE)
+    for i, (kind, L, d, a, b, v0, a0, vt, tz) in enumerate(ref["problems"]):
+        px, py = lane_change(L, d, a, b) if kind == 0.0 else mid_manoeuvre_path()
+        yield i, ref, px, py, dict(v0=v0, a0=a0, v_target=vt), bool(tz)
+
+
+@pytest.mark.parametrize("project", [False, True])
+def test_defaults_reproduce_the_committed_solver(project: bool) -> None:
+    """Same status, iterations, Q(u) and traversal time as the committed solver (locally the default
+    control points are identical to the last bit; the tolerances leave room for another BLAS, and
+    for OSQP's ~1e-13 memory of the problems solved before). ``project_start_state`` changes only the
+    start-infeasible problems."""
+    scalers = {tz: TimeScaler(TimeScalingConfig(terminal_acceleration_zero=tz, project_start_state=project), LIMITS)
+               for tz in (False, True)}
+    changed = 0
+    for i, ref, px, py, kwargs, tz in reference_problems():
+        sc = scalers[tz]
+        res = sc.solve(derivs(px, py, sc.u_grid), **kwargs)
+        if project and ref["status"][i] == "start_infeasible":
+            changed += res.status != "start_infeasible"
+            continue
+        assert res.status == ref["status"][i] and res.iterations == ref["iterations"][i]
+        # Q itself, not its control points: the degree-31 Bernstein basis amplifies 1e-16 to 1e-12.
+        u = np.linspace(0.0, 1.0, 101)
+        np.testing.assert_allclose(res.q(u), bezier_derivative_matrix(res.degree, u) @ ref["control_points"][i],
+                                   rtol=0, atol=1e-10)
+        assert res.traversal_time == pytest.approx(ref["traversal_time"][i], rel=1e-12)
+        assert "jerk" not in res.residuals and res.start_jerk is None
+    # Of the two start-infeasible problems, a0 = 3.5 > ax_max is projected (to 3.0); the other
+    # violates eq. (15) at u0 (|alpha| = 2.47 from the path's theta'', independent of a0): kept.
+    assert changed == (1 if project else 0)
+
+
+# --------------------------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf"), "4", True])
+def test_jerk_max_validation_names_field(value: object) -> None:
+    with pytest.raises(ValueError, match="jerk_max"):
+        TimeScalingLimits(jerk_max=value)
+
+
+def test_start_jerk_and_projection_flag_validation(scaler: TimeScaler) -> None:
+    px, py = lane_change(50.0, 3.5)
+    for bad in (float("nan"), float("inf"), "1"):
+        with pytest.raises(ValueError, match="start_jerk"):
+            scaler.solve(derivs(px, py, scaler.u_grid), v0=12.0, a0=0.0, v_target=15.0, start_jerk=bad)
+    with pytest.raises(ValueError, match="project_start_state"):
+        TimeScalingConfig(project_start_state=1)
