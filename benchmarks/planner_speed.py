@@ -72,6 +72,9 @@ STAGES: tuple[tuple[str, str], ...] = (
     ("screening", "planners.screening:candidate_scales"),
     ("time_scaling_sampling", "planners.timing:CandidateTiming.profile"),
     ("time_scaling", "planners.time_scaling:TimeScaler.solve"),
+    ("time_scaling_qp", "osqp:OSQP.solve"),
+    ("time_scaling_qp_update", "osqp:OSQP.update"),
+    ("time_scaling_qp_setup", "osqp:OSQP.setup"),
     ("verification", "planners.verification:trajectory_collides"),
     ("fallback", "planners.policy:PaperPlanner._slow_down"),
     ("fallback", "planners.fallback:*"),
@@ -79,13 +82,16 @@ STAGES: tuple[tuple[str, str], ...] = (
     ("tracking", "planners.tracker:track"),
 )
 """(stage, ``module:function``, ``module:Class.method`` or ``module:*`` for its ``__all__`` functions).
-Time is exclusive: a nested timed call counts for its own stage only, so ``time_scaling_sampling``
-is the rest of one candidate's timing (path sampling, the timed trajectory) around its SCP solve
-(``time_scaling``) and verification. What no wrapper covers (decoding, the search's glue, the
-Frenet-free remainder of ``predict``) is ``other``."""
+Time is exclusive: a nested timed call counts for its own stage only, so ``time_scaling`` is the
+SCP's own work around its QPs (``time_scaling_qp``: OSQP's ADMM solves; ``time_scaling_qp_update``:
+new QP data, a KKT refactorisation when the matrices change; ``time_scaling_qp_setup``: building
+the solver, at an episode's reset) and ``time_scaling_sampling`` the rest of one candidate's timing
+(path sampling, the timed trajectory) around its SCP solve and verification. What no wrapper
+covers (decoding, the search's glue, the rest of ``predict``) is ``other``."""
 
 STAGE_ORDER = ("reset", "scene", "behaviour", "candidates", "selection", "screening", "time_scaling",
-               "time_scaling_sampling", "verification", "fallback", "rules", "tracking", "instrumentation", "other")
+               "time_scaling_qp", "time_scaling_qp_update", "time_scaling_qp_setup", "time_scaling_sampling",
+               "verification", "fallback", "rules", "tracking", "instrumentation", "other")
 """Report order; ``reset`` is the episode start (step 0 replans after it); ``instrumentation`` is the
 recorder's own work (copying each solve's inputs)."""
 
@@ -238,6 +244,13 @@ class _Recorder:
 
     problems: list[TimeScalingProblem] = field(default_factory=list)
     candidate: Any = None
+    qp_iterations: list[int] = field(default_factory=list)  # OSQP's ADMM iterations of each QP
+    qp_status: list[str] = field(default_factory=list)
+
+    def on_qp(self, args: tuple, kwargs: dict, result: Any, cpu_s: float) -> None:
+        info = getattr(result, "info", None)
+        self.qp_iterations.append(int(getattr(info, "iter", -1)))
+        self.qp_status.append(str(getattr(info, "status", "unknown")))
 
     def on_profile_start(self, family: Any, j: int) -> None:
         self.candidate = family.subset([int(j)])
@@ -485,8 +498,8 @@ def _episode_pair(env_id: str, seeds: Sequence[int], max_steps: int | None, reco
         ep = _play(env, paper, seed, max_steps)
         for k in ("cpu", "wall", "replanned"):
             clean[k].extend(ep[k])
-        solve_hook = {"planners.time_scaling:TimeScaler.solve": recorder.on_solve}
-        with instrumented(clock, solve_hook) as missing, _recording(recorder):
+        hooks = {"planners.time_scaling:TimeScaler.solve": recorder.on_solve, "osqp:OSQP.solve": recorder.on_qp}
+        with instrumented(clock, hooks) as missing, _recording(recorder):
             clock.take()
             inst = _play(env, paper, seed, max_steps, after_step=clock.take)
         missing_specs.update(missing)
@@ -605,7 +618,7 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
                 "worst_env_step_p99_ratio": max((e["step_p99_ratio"] for e in envs.values()), default=math.nan)},
         "stages": _stage_rows(pooled["stage_steps"], pooled["stage_cpu"], calls),
         "stages_replan_cpu": summary(pooled["stage_cpu"]),
-        "time_scaling_in_loop": _in_loop_solves(recorder.problems),
+        "time_scaling_in_loop": _in_loop_solves(recorder),
         "toppra": toppra,
     }
     if profiler is not None:
@@ -615,15 +628,22 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
     return result
 
 
-def _in_loop_solves(problems: Sequence[TimeScalingProblem]) -> dict[str, Any]:
+def _in_loop_solves(recorder: _Recorder) -> dict[str, Any]:
     """CPU time of the planner's SCP solves as they ran in the instrumented pass, overall and by
-    status (``start_infeasible`` solves stop before any QP), and the QPs per solve."""
+    status (``start_infeasible`` solves stop before any QP), the QPs per solve and OSQP's ADMM
+    iterations per QP with its statuses."""
+    problems = recorder.problems
+    admm = np.array(recorder.qp_iterations, dtype=float)
     statuses = sorted({p.status for p in problems})
     qps = [p.iterations for p in problems if p.iterations > 0]
     return {**summary([p.cpu_s for p in problems]), "succeeded": sum(p.success for p in problems),
             "by_status": {s: summary([p.cpu_s for p in problems if p.status == s]) for s in statuses},
             "qps_per_solve_median": float(np.median(qps)) if qps else math.nan,
-            "qps_per_solve_max": max(qps, default=0)}
+            "qps_per_solve_max": max(qps, default=0),
+            "admm_iterations": {"qps": int(admm.size),
+                                **{k: float(f(admm)) if admm.size else math.nan for k, f in
+                                   (("median", np.median), ("p90", lambda a: np.percentile(a, 90)), ("max", np.max))}},
+            "qp_status": {s: recorder.qp_status.count(s) for s in sorted(set(recorder.qp_status))}}
 
 
 # --------------------------------------------------------------------------- report
@@ -673,6 +693,9 @@ def format_report(result: dict[str, Any]) -> str:
     out.append(f"SCP solves in closed loop: {loop['n']}, CPU median {_fmt(loop['median_ms'])} ms, p99 "
                f"{_fmt(loop['p99_ms'])} ms; by status [ms]: {by_status}; QPs per solve median "
                f"{_fmt(loop['qps_per_solve_median'], 0)}, max {loop['qps_per_solve_max']}")
+    admm = loop["admm_iterations"]
+    out.append(f"OSQP: {admm['qps']} QPs, ADMM iterations per QP median {_fmt(admm['median'], 0)}, p90 "
+               f"{_fmt(admm['p90'], 0)}, max {_fmt(admm['max'], 0)}; statuses {loop['qp_status']}")
     out.append(_toppra_lines(result["toppra"]))
     if "profile" in result:
         out += ["", _profile_lines(result["profile"])]
