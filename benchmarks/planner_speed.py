@@ -556,10 +556,12 @@ def _profile_rows(profiler: cProfile.Profile, top: int) -> dict[str, list[dict[s
 
 
 def _short_path(filename: str) -> str:
-    for marker in (f"{os.sep}site-packages{os.sep}", f"{os.sep}main{os.sep}"):
-        if marker in filename:
-            return filename.split(marker, 1)[1]
-    return filename
+    """``filename`` relative to this repository or to site-packages when it lies in one of them."""
+    root = str(Path(__file__).resolve().parents[1]) + os.sep
+    if filename.startswith(root):
+        return filename[len(root):]
+    marker = f"{os.sep}site-packages{os.sep}"
+    return filename.split(marker, 1)[1] if marker in filename else filename
 
 
 def _git_commit() -> str:
