@@ -374,12 +374,22 @@ def _cpu(fn: Callable[[], Any]) -> tuple[Any, float]:
     return out, time.process_time() - start
 
 
+def _gap_pct(gaps: Sequence[float]) -> dict[str, float]:
+    """Median, min and max [%] of relative traversal-time gaps, and how many had no reference (NaN)."""
+    g = 100 * np.asarray(gaps, dtype=float)
+    ok = g[np.isfinite(g)]
+    stats = {k: float(f(ok)) if ok.size else math.nan for k, f in (("median", np.median), ("min", np.min),
+                                                                  ("max", np.max))}
+    return {**stats, "toppra_infeasible": int(g.size - ok.size)}
+
+
 def compare_with_toppra(problems: Sequence[TimeScalingProblem], count: int = 30, repeats: int = 3) -> dict[str, Any]:
     """SCP solve vs toppra on up to ``count`` comparable recorded problems (from a candidate's
     timing, solved successfully, v0 within the speed bound: the SCP's objective is then the
     time-optimal one), spread evenly over the pass. Each problem is re-solved by both,
     alternately, ``repeats`` times (per-problem median); toppra's solve runs on the SCP's k grid
-    points, its optimal traversal time on :data:`TOPPRA_FINE_GRID` intervals."""
+    points, its optimal traversal time on :data:`TOPPRA_FINE_GRID` intervals. The SCP imposes
+    a(0) = a0 (eq. 13), toppra cannot: the gap is also given for the SCP re-solved with a0 = 0."""
     from planners.time_scaling import TimeScaler
 
     comparable = [p for p in problems if p.candidate is not None and p.success and p.v0 <= p.v_cap * (1 + 1e-9)]
@@ -388,13 +398,17 @@ def compare_with_toppra(problems: Sequence[TimeScalingProblem], count: int = 30,
         return {**out, "compared": 0}
     picked = [comparable[i] for i in np.unique(np.linspace(0, len(comparable) - 1, count).round().astype(int))]
     scaler = TimeScaler(picked[0].config, picked[0].limits)
-    scp_s, ta_s, gaps, gaps_same_grid, scp_times = [], [], [], [], []
+    scp_s, ta_s, scp_times = [], [], []
+    gaps: dict[str, list[float]] = {"fine": [], "same_grid": [], "a0_zero": []}
     for p in picked:
+        def scp(a0: float, p: TimeScalingProblem = p) -> Any:
+            return scaler.solve(p.path, v0=p.v0, a0=a0, v_target=p.v_target, limits=p.limits)
+
         coarse = _toppra_solver(p, p.config.n_points - 1)
         coarse()  # fills the path cache
         scp_runs, ta_runs = [], []
         for _ in range(repeats):
-            res, dt = _cpu(lambda p=p: scaler.solve(p.path, v0=p.v0, a0=p.a0, v_target=p.v_target, limits=p.limits))
+            res, dt = _cpu(functools.partial(scp, p.a0))
             scp_runs.append(dt)
             t_coarse, dt = _cpu(coarse)
             ta_runs.append(dt)
@@ -402,26 +416,22 @@ def compare_with_toppra(problems: Sequence[TimeScalingProblem], count: int = 30,
         scp_s.append(float(np.median(scp_runs)))
         ta_s.append(float(np.median(ta_runs)))
         scp_times.append(res.traversal_time)
-        gaps.append(res.traversal_time / t_ref - 1.0 if t_ref else math.nan)
-        gaps_same_grid.append(res.traversal_time / t_coarse - 1.0 if t_coarse else math.nan)
-    scp, ta = summary(scp_s), summary(ta_s)
-    gap = np.array(gaps)
+        gaps["fine"].append(res.traversal_time / t_ref - 1.0 if t_ref else math.nan)
+        gaps["same_grid"].append(res.traversal_time / t_coarse - 1.0 if t_coarse else math.nan)
+        zero = scp(0.0)
+        gaps["a0_zero"].append(zero.traversal_time / t_ref - 1.0 if t_ref and zero.success else math.nan)
+    scp_cpu, ta_cpu = summary(scp_s), summary(ta_s)
     return {
         **out,
         "compared": len(picked),
-        "scp_solve_cpu": scp,
+        "scp_solve_cpu": scp_cpu,
         "scp_in_loop_cpu": summary([p.cpu_s for p in picked]),
-        "toppra_solve_cpu": ta,
-        "solve_median_ratio": _ratio(scp["median_ms"], ta["median_ms"]),
-        "solve_p99_ratio": _ratio(scp["p99_ms"], ta["p99_ms"]),
-        "traversal_gap_pct": {
-            "median": 100 * float(np.nanmedian(gap)) if np.isfinite(gap).any() else math.nan,
-            "max": 100 * float(np.nanmax(gap)) if np.isfinite(gap).any() else math.nan,
-            "min": 100 * float(np.nanmin(gap)) if np.isfinite(gap).any() else math.nan,
-            "toppra_infeasible": int(np.isnan(gap).sum()),
-        },
-        "traversal_gap_same_grid_pct_median": 100 * float(np.nanmedian(gaps_same_grid))
-        if np.isfinite(gaps_same_grid).any() else math.nan,
+        "toppra_solve_cpu": ta_cpu,
+        "solve_median_ratio": _ratio(scp_cpu["median_ms"], ta_cpu["median_ms"]),
+        "solve_p99_ratio": _ratio(scp_cpu["p99_ms"], ta_cpu["p99_ms"]),
+        "traversal_gap_pct": _gap_pct(gaps["fine"]),
+        "traversal_gap_same_grid_pct": _gap_pct(gaps["same_grid"]),
+        "traversal_gap_a0_zero_pct": _gap_pct(gaps["a0_zero"]),
         "scp_traversal_time_s_median": float(np.median(scp_times)),
         "start_acceleration_abs_median": float(np.median([abs(p.a0) for p in picked])),
     }
@@ -716,7 +726,7 @@ def _toppra_lines(t: dict[str, Any]) -> str:
             f"v0 <= speed bound), {t['compared']} compared")
     if not t["compared"]:
         return head
-    g = t["traversal_gap_pct"]
+    g, z = t["traversal_gap_pct"], t["traversal_gap_a0_zero_pct"]
     warn = "" if t["compared"] >= 20 else " (fewer than 20: run more episodes)"
     return (f"{head}{warn}\n  solve CPU median/p99: SCP {_fmt(t['scp_solve_cpu']['median_ms'])}/"
             f"{_fmt(t['scp_solve_cpu']['p99_ms'])} ms, toppra (k grid points) "
@@ -727,8 +737,9 @@ def _toppra_lines(t: dict[str, Any]) -> str:
             f"  traversal time SCP vs toppra ({TOPPRA_FINE_GRID} intervals): "
             f"median {_fmt(g['median'])} %, range {_fmt(g['min'])}..{_fmt(g['max'])} % "
             f"({g['toppra_infeasible']} infeasible for toppra); vs toppra on the k grid "
-            f"{_fmt(t['traversal_gap_same_grid_pct_median'])} %; median |a0| "
-            f"{_fmt(t['start_acceleration_abs_median'])} m/s^2 (the SCP imposes a(0) = a0, toppra cannot)")
+            f"{_fmt(t['traversal_gap_same_grid_pct']['median'])} %; median |a0| "
+            f"{_fmt(t['start_acceleration_abs_median'])} m/s^2 (the SCP imposes a(0) = a0, toppra cannot): "
+            f"SCP with a0 = 0 median {_fmt(z['median'])} %, range {_fmt(z['min'])}..{_fmt(z['max'])} %")
 
 
 def _profile_lines(p: dict[str, Any]) -> str:
