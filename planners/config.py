@@ -21,7 +21,7 @@ from planners.time_scaling import TimeScalingConfig, TimeScalingLimits
 from planners.tracker import TrackerConfig
 from planners.velocity_obstacle import VelocityObstacleConfig
 
-__all__ = ["RULE_PRESETS", "ExtensionConfig", "PlannerConfig", "RulesConfig"]
+__all__ = ["RULE_PRESETS", "VERIFICATION_MODES", "ExtensionConfig", "PlannerConfig", "RulesConfig"]
 
 
 def _check_ranges(owner: object, ranges: tuple[tuple[str, float, float], ...]) -> None:
@@ -74,6 +74,9 @@ class RulesConfig:
 RULE_PRESETS = {"paper": RulesConfig.paper, "all": RulesConfig}
 """Rule presets: ``paper`` = the paper's method alone, ``all`` = every situation rule (the default)."""
 
+VERIFICATION_MODES = ("ellipse", "oriented")
+"""Plan checks of :attr:`ExtensionConfig.verification` (:mod:`planners.verification`)."""
+
 
 @dataclass(frozen=True)
 class ExtensionConfig:
@@ -93,8 +96,19 @@ class ExtensionConfig:
     follow_relaxation: float = 2.0  # [s] a gap error closes at gap error / this (relative speed of the follow speed)
     lane_keep_preview: float = 4.0  # [s] the VO judges the lane-keeping candidate on its samples this far ahead
     slot_horizon: float = 20.0  # [s] rule platoon_end: a closing return gap must still be long enough this much later
+    # Issue 19 switches, off by default (today's planner); the jerk bound is limits.jerk_max and the
+    # start-state projection time_scaling.project_start_state.
+    stitching: bool = False  # a replan starts from the previous plan's state at the current time (eq. 13 + start jerk)
+    stitching_position_tolerance: float = 0.5  # [m] ... when the tracked position is this close to the plan's
+    stitching_speed_tolerance: float = 0.5  # [m/s] ... and the tracked speed this close; else the measured state
+    verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
 
     def __post_init__(self) -> None:
+        if not isinstance(self.stitching, bool):
+            raise TypeError(f"ExtensionConfig.stitching must be a bool, got {self.stitching!r}")
+        if self.verification not in VERIFICATION_MODES:
+            raise ValueError(f"ExtensionConfig.verification must be one of {VERIFICATION_MODES}, "
+                             f"got {self.verification!r}")
         _check_ranges(
             self,
             (
@@ -107,6 +121,8 @@ class ExtensionConfig:
                 ("plan_check_horizon", 0.0, 60.0),
                 ("lane_keep_preview", 0.0, 60.0),
                 ("slot_horizon", 0.0, math.inf),
+                ("stitching_position_tolerance", 0.0, 10.0),
+                ("stitching_speed_tolerance", 0.0, 10.0),
                 ("follow_time_headway", 0.0, 10.0),
                 ("follow_relaxation", 0.1, 60.0),
                 ("creep_speed", 0.0, 10.0),

@@ -210,3 +210,20 @@ def test_bad_inputs_raise_value_error() -> None:
         args = {"traffic_position": ok, "traffic_velocity": np.zeros((1, 2)), **kwargs}
         with pytest.raises(ValueError, match=match):
             oriented_plan_conflict(plan, args.pop("traffic_position"), args.pop("traffic_velocity"), **args)
+
+
+def test_planner_config_switches_default_to_today() -> None:
+    from planners.config import ExtensionConfig, PlannerConfig
+
+    default = PlannerConfig()
+    assert default.extensions.verification == "ellipse" and default.extensions.stitching is False
+    assert default.limits.jerk_max is None and default.time_scaling.project_start_state is False
+    on = PlannerConfig.from_dict({"extensions": {"verification": "oriented", "stitching": True},
+                                  "limits": {"jerk_max": 4.0}, "time_scaling": {"project_start_state": True}})
+    assert (on.extensions.verification, on.extensions.stitching, on.limits.jerk_max) == ("oriented", True, 4.0)
+    with pytest.raises(ValueError, match="verification"):
+        ExtensionConfig(verification="box")
+    with pytest.raises(TypeError, match="stitching"):
+        ExtensionConfig(stitching=1)
+    with pytest.raises(ValueError, match="stitching_position_tolerance"):
+        ExtensionConfig(stitching_position_tolerance=-0.1)
