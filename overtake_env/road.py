@@ -143,9 +143,16 @@ class AxisRoadNetwork(RoadNetwork):
     nearest centre line (highway-env's ``distance_with_heading`` adds the same longitudinal and heading
     terms for every lane), found without a pass over every lane's geometry."""
 
+    def __init__(self) -> None:
+        super().__init__()
+        self.lane_y: list[float] = []
+        """Centre-line y of each lane of road "0" -> "1" (set by :func:`axis_road_network`)."""
+
     def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> LaneIndex:
+        if not self.lane_y:
+            return super().get_closest_lane_index(position, heading)
         y = float(position[1])
-        offsets = [abs(y - lane_y) for lane_y in self._lane_y]
+        offsets = [abs(y - lane_y) for lane_y in self.lane_y]
         return ("0", "1", offsets.index(min(offsets)))
 
 
@@ -159,7 +166,7 @@ def axis_road_network(lanes: int, length: float, speed_limit: float | None) -> A
             raise ValueError(f"lane {i} does not run along +x: {lane.direction}")
         road[i] = AxisLane(lane.start, lane.end, lane.width, lane.line_types, lane.forbidden, lane.speed_limit,
                            lane.priority)
-    net._lane_y = [float(lane.start[1]) for lane in road]
+    net.lane_y = [float(lane.start[1]) for lane in road]
     return net
 
 
