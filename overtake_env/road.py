@@ -49,6 +49,11 @@ class PaintedVehicle:
     def color(self) -> tuple[int, int, int]:
         return CRASH_COLOR if self.crashed else self.paint
 
+    @color.setter
+    def color(self, value: tuple[int, int, int]) -> None:
+        """highway-env's ``create_from`` (trajectory history) copies the colour over."""
+        self.paint = value
+
 
 class TrafficVehicle(PaintedVehicle, Vehicle):
     """A traffic vehicle that keeps its lane, heading and speed (the paper's constant velocity)."""

@@ -210,3 +210,15 @@ def test_axis_lanes_and_closest_lane_equal_highway_env():
         lane_id = int(rng.integers(0, 3))
         expected = reference.graph["0"]["1"][lane_id].local_coordinates(position)
         assert fast.graph["0"]["1"][lane_id].local_coordinates(position) == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize("env_id", ["overtake-v0", *REACTIVE_IDS])
+def test_rgb_render_with_trajectories(env_id):
+    # show_trajectories copies each vehicle (its colour included) into a history every frame
+    env = gym.make(env_id, render_mode="rgb_array", config={"show_trajectories": True})
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.zeros(2, dtype=np.float32))
+    frame = env.render()
+    env.close()
+    assert frame.shape == (200, 800, 3) and len(np.unique(frame.reshape(-1, 3), axis=0)) > 5
