@@ -57,7 +57,10 @@ bit for bit):
   s'^2) / s`` (:func:`path_jerk`, :func:`speed_second_derivative`): the longitudinal jerk, the
   slope of the tangential acceleration (nuPlan's longitudinal jerk for a car on its path).
   ``|j| <= jerk_max`` is imposed at the grid points like eq. (14): the right side ``jerk_max
-  exp(-3Q)`` by its tangent, the left side linearised in ``(Q', Q'')`` (``TimeScaler._jerk_rows``);
+  exp(-3Q)`` by its tangent, the left side linearised in ``(Q', Q'')`` (``TimeScaler._jerk_rows``),
+  with one second-order correction QP when the neglected ``2 s dQ'^2`` would push a full step over
+  the bound (without it the SCP crept along active jerk rows: up to 25 QPs, now 3-9 on the
+  suite's lane changes);
   eq. (12) becomes ``v <= max(v_cap, v0, v0 + max(a0, 0)^2 / (2 jerk_max))`` (with bounded jerk
   a positive a0 cannot vanish at once). An acceleration phase then ends at the speed cap with a
   bounded slope instead of a step.
@@ -72,7 +75,8 @@ bit for bit):
   solves that would otherwise be ``start_infeasible``; :attr:`TimeScalingResult.start_acceleration`
   and :attr:`TimeScalingResult.start_jerk` report what was imposed.
 
-QP. One OSQP instance per :class:`TimeScaler`, i.e. per ``(l, k)`` shape. ``P`` and ``A`` are
+QP. One OSQP instance per :class:`TimeScaler` and problem layout (the ``(l, k)`` shape; the
+extensions add rows, see :class:`TimeScaler`). ``P`` and ``A`` are
 ``scipy.sparse.csc_matrix`` built once with a fixed sparsity pattern (explicit zeros kept);
 every iteration writes only the changing entries of their data arrays and the bounds, calls
 ``update()`` and warm-starts the duals from the previous QP. The QP is written in the step from
@@ -433,6 +437,18 @@ class TimeScalingResult:
     def time_at(self, u: np.ndarray) -> np.ndarray:
         """t(u) = int_0^u du / udot, eq. (8); ``u`` increasing in [0, 1]."""
         return traversal_time(self.control_points, np.atleast_1d(np.asarray(u, dtype=np.float64)))
+
+    def u_at(self, t: float | np.ndarray) -> np.ndarray:
+        """Path parameter u at plan time(s) ``t`` [s] (clipped to [0, T]): the inverse of :meth:`time_at`
+        (Newton on dt/du = exp(-Q), to 1e-12 s), e.g. where a stitched replan starts on this plan."""
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=np.float64)), 0.0, self.traversal_time)
+        u = t / self.traversal_time
+        for _ in range(50):
+            err = traversal_time(self.control_points, u) - t  # exact for any order of u (signed panels)
+            if np.max(np.abs(err)) <= 1e-12:
+                break
+            u = np.clip(u - err * np.exp(self.q(u)), 0.0, 1.0)
+        return u
 
     def jerk(self, u: np.ndarray, path: Sequence[np.ndarray] | np.ndarray) -> np.ndarray:
         """Longitudinal jerk da/dt [m/s^3] at ``u`` (:func:`path_jerk`); ``path`` = [X, X', X'', X'''] at ``u``."""
@@ -893,6 +909,7 @@ class TimeScaler:
             return True
 
         it = stuck = 0
+        soc = None  # second-order correction of the upper jerk rows (see below)
         for it in range(1, cfg.max_iterations + 1):  # noqa: B007 (the count is returned after the loop)
             # The QP is written in the step (dw, dQg, dDg, sigma) from the current point, so row
             # values are O(step) and OSQP's relative tolerance stays meaningful.
@@ -918,7 +935,7 @@ class TimeScaler:
             Ax[qp.ia_sig_sp] = -ex_speed
             elastic = ex_up.any() or ex_lo.any() or ex_speed.any()
             if jerk:
-                h, cd, c2, elastic_j = self._jerk_rows(qp, w, Q, geo, ba, relax)
+                h, cd, c2, elastic_j = self._jerk_rows(qp, w, Q, geo, ba, relax, soc)
                 elastic = elastic or elastic_j
             q_vec[isg] = fs * mu if elastic else 0.0
             # eq. (12) and the trust region, both on dQ(u_j).
@@ -952,6 +969,14 @@ class TimeScaler:
             g_step = scale * qd_acc * (V1 @ dw)
             if jerk:
                 h_step = cd * (V1 @ dw) + c2 * (V2 @ dw)
+                # Second-order correction (the Maratos effect of the upper jerk rows): their
+                # linearisation misses 2 s dQ'^2 / R_bar; if that would push the full step over a
+                # bound, solve the QP once more from the same point with those rows lowered by it.
+                quad = 2.0 * c2 * (V1 @ dw) ** 2
+                if soc is None and np.any(h + h_step + 3.0 * dQ + quad > ba + relax):
+                    soc = quad
+                    continue
+                soc = None
             step = float(np.max(np.abs(dQ)))
             # Backtracking along the QP step on the exact-penalty merit; the convex model's
             # prediction uses the violation of the convex restriction (an upper bound).
@@ -1005,8 +1030,8 @@ class TimeScaler:
                     break
         return self._result(qp, w, geo, lim, v_target, speed_bound, limits, it, status, reason, converged)
 
-    def _jerk_rows(self, qp: _QP, w: np.ndarray, Q: np.ndarray, geo: dict, ba: float, relax: float
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    def _jerk_rows(self, qp: _QP, w: np.ndarray, Q: np.ndarray, geo: dict, ba: float, relax: float,
+                   soc: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         """Write the jerk rows of the QP at the current point; the normalised jerk h (k,), the row
         coefficients cd, c2 (k,) of dQ', dQ'' and whether the elastic sigma is needed.
 
@@ -1030,7 +1055,7 @@ class TimeScaler:
         qp.Ax[qp.ia_j2[0]], qp.Ax[qp.ia_j2[1]] = c2, -c2
         ex_up = np.maximum(h - ba, 0.0)
         ex_lo = np.maximum(-h - ba, 0.0)
-        qp.hi[qp.rows_jup] = ba - h + np.minimum(ex_up, relax)
+        qp.hi[qp.rows_jup] = ba - h + np.minimum(ex_up, relax) - (0.0 if soc is None else soc)
         qp.hi[qp.rows_jlo] = ba + h + np.minimum(ex_lo, relax)
         ex_up, ex_lo = np.maximum(ex_up - relax, 0.0), np.maximum(ex_lo - relax, 0.0)
         qp.Ax[qp.ia_sig_j[0]], qp.Ax[qp.ia_sig_j[1]] = -ex_up, -ex_lo

@@ -32,8 +32,8 @@ JERK_MAX = 4.0  # [m/s^3] about nuPlan's longitudinal jerk bound (4.13)
 
 # The jerk bound holds at the 50 solve-grid points to OSQP tolerance; between them the jerk,
 # which involves Q'', overshoots more than eq. (14) does. Measured on a 10x finer grid over the 24
-# feasible suite lane changes at 4 m/s^3: median 1.5 %, max 20.3 % (a smoothness_weight of 1e-3
-# brings the max to 1.2 % at +4 % median traversal time).
+# feasible suite lane changes at 4 m/s^3: median 2.1 %, max 20.4 % (a smoothness_weight of 1e-3
+# brings the max to 0.9 %, at +4 % median traversal time and one solve at max_iterations).
 JERK_FINE_TOL = 0.25
 FINE_GRID_TOL = 0.05  # eqs. (12), (14), (15) between grid points, as in tests/test_time_scaling.py
 REFERENCE = Path(__file__).parent / "data" / "time_scaling_reference.npz"
@@ -224,6 +224,44 @@ def test_brake_at_the_limit_is_start_infeasible_by_default_and_solved_with_proje
     ax0 = math.exp(2 * q0) * (ddX[0, 0] + dX[0, 0] * dq0)  # eq. (14) at u0
     assert abs(ax0) <= LIMITS.ax_max * (1 + 1e-9)
     assert math.exp(2 * q0) * (s[0] * dq0 + ds[0]) == pytest.approx(res.start_acceleration, abs=1e-9)
+
+
+def test_stitched_replan_joins_with_continuous_speed_acceleration_and_jerk(scaler: TimeScaler) -> None:
+    """Plan A on a lane change; 0.9 s later plan B re-solves the rest of the path (re-parameterised
+    to [0, 1]) from A's state there, with start_jerk = A's jerk: v, a and da/dt agree at the join."""
+    px, py = lane_change(60.0, 3.6)
+    limits = limits_with(18.0, JERK_MAX)
+    plan_a = scaler.solve(derivs(px, py, scaler.u_grid), v0=11.0, a0=0.0, v_target=18.0, limits=limits)
+    assert plan_a.success, plan_a.reason
+    u_join = float(plan_a.u_at(0.9)[0])
+    at_join = derivs(px, py, np.array([u_join]))
+    tr_a = plan_a.trajectory(np.array([0.0, u_join]), derivs(px, py, np.array([0.0, u_join])))
+    v_join, a_join = tr_a.v[-1], tr_a.a[-1]
+    j_join = plan_a.jerk(np.array([u_join]), at_join)[0]
+    span = 1.0 - u_join
+    rest = lambda w: [d * span**o for o, d in enumerate(derivs(px, py, u_join + span * w))]  # noqa: E731
+    plan_b = scaler.solve(rest(scaler.u_grid), v0=v_join, a0=a_join, v_target=18.0, limits=limits, start_jerk=j_join)
+    # Here A rides eq. (14) (a = 3.03 m/s^2 along a heading) and B may stop "stalled" (trust region
+    # collapsed on inexact QPs) with a feasible profile, which the planner executes like a success.
+    assert plan_b.feasible and max(plan_b.residuals.values()) <= 1e-3 * JERK_MAX, plan_b.reason
+    w = np.linspace(0.0, 1e-5, 3)
+    tr_b = plan_b.trajectory(w, rest(w))
+    assert tr_b.v[0] == pytest.approx(v_join, rel=1e-9) and tr_b.a[0] == pytest.approx(a_join, abs=1e-6)
+    assert plan_b.jerk(w[:1], [d[:1] for d in rest(w)])[0] == pytest.approx(j_join, abs=1e-6)
+    before = u_join - np.array([2e-5, 1e-5, 0.0])
+    near_a = plan_a.trajectory(before, derivs(px, py, before))
+    slope_a = (3 * near_a.a[2] - 4 * near_a.a[1] + near_a.a[0]) / (near_a.t[2] - near_a.t[0])
+    slope_b = (-3 * tr_b.a[0] + 4 * tr_b.a[1] - tr_b.a[2]) / (tr_b.t[2] - tr_b.t[0])
+    assert slope_b == pytest.approx(slope_a, abs=0.02)
+
+
+def test_u_at_inverts_time_at(scaler: TimeScaler) -> None:
+    """The stitching look-up: the path parameter of a plan time, inverse of t(u) (eq. 8)."""
+    px, py = mid_manoeuvre_path()
+    res = scaler.solve(derivs(px, py, scaler.u_grid), v0=12.0, a0=1.0, v_target=16.0)
+    u = np.array([0.0, 0.01, 0.3, 0.77, 1.0])
+    np.testing.assert_allclose(res.u_at(res.time_at(u)), u, atol=1e-10)
+    np.testing.assert_array_equal(res.u_at([-1.0, res.traversal_time + 1.0]), [0.0, 1.0])
 
 
 # --------------------------------------------------------------------------------------------
