@@ -125,7 +125,8 @@ class StageClock:
         self._children: list[float] = []  # CPU time of timed calls nested in each open timed call
 
     def wrap(self, stage: str, fn: Callable[..., Any], hook: Callable[..., None] | None = None) -> Callable[..., Any]:
-        """``fn`` timed into ``stage``; ``hook(args, kwargs, result, cpu_seconds)`` runs after each call, untimed."""
+        """``fn`` timed into ``stage``; ``hook(args, kwargs, result, cpu_seconds)`` runs after each
+        call, its own time booked to ``instrumentation`` (not to ``stage`` or the enclosing one)."""
 
         @functools.wraps(fn)
         def timed(*args: Any, **kwargs: Any) -> Any:
