@@ -66,7 +66,8 @@ bit for bit):
   bounded slope instead of a step.
 - Start jerk (``start_jerk`` of :meth:`TimeScaler.solve`), an extension of eq. (13): ``j(u0) =
   j0`` fixes ``Q''(0) = (j0 exp(-3 Q(0)) - 2 s Q'(0)^2 - 3 s' Q'(0) - s'') / s`` (exact, like
-  eq. 13), so that a plan started from the previous plan's state joins it with continuous jerk.
+  eq. 13), so that a plan started from the previous plan's state (:func:`stitched_start`) joins
+  it with continuous jerk.
 - Start-state projection (:attr:`TimeScalingConfig.project_start_state`): a start state that
   violates eq. (14)/(15) at ``u0`` (e.g. a brake at exactly ``-ax_max`` with a heading and a
   curvature, where the centripetal term adds to ``|xddot|``) is otherwise ``start_infeasible``;
@@ -107,7 +108,7 @@ import scipy.sparse as sp
 from numpy.polynomial import legendre
 
 from planners.bezier import bezier_derivative_matrix
-from planners.trajectory import TimedTrajectory
+from planners.trajectory import EgoState, TimedTrajectory
 
 __all__ = [
     "TimeScalingConfig",
@@ -118,6 +119,7 @@ __all__ = [
     "speed_second_derivative",
     "heading_derivatives",
     "path_jerk",
+    "stitched_start",
     "traversal_time",
 ]
 
@@ -491,6 +493,38 @@ class TimeScalingResult:
             a=udot**2 * (ds + s * dq),
             yaw_rate=cross / s**2 * udot,
         )
+
+
+# --------------------------------------------------------------------------------------------
+# Consistent replanning (trajectory stitching)
+# --------------------------------------------------------------------------------------------
+
+
+def stitched_start(previous: TimedTrajectory | None, t: float, measured: EgoState, position_tolerance: float,
+                   speed_tolerance: float) -> tuple[EgoState, float | None]:
+    """Start state of a replan (eq. 13 and its start-jerk extension) and its start jerk [m/s^3].
+
+    The previous plan's state at its time ``t`` (pose, speed and acceleration interpolated as
+    :meth:`TimedTrajectory.at`, curvature = yaw rate / speed, jerk = slope of its acceleration on
+    the sample interval holding ``t``) when the measured state is within ``position_tolerance`` [m]
+    and ``speed_tolerance`` [m/s] of it (what Apollo and Autoware call trajectory stitching);
+    otherwise, or without a previous plan or past its end, ``measured`` with a free start jerk (None).
+    """
+    for name, value in (("position_tolerance", position_tolerance), ("speed_tolerance", speed_tolerance)):
+        _check_scalar(name, value)
+        if value < 0.0:
+            raise ValueError(f"{name} must be >= 0, got {value!r}")
+    t = _check_scalar("t", t)
+    if previous is None or not previous.t[0] <= t <= previous.t[-1]:
+        return measured, None
+    state = {name: float(value) for name, value in previous.at(t).items()}
+    if (math.hypot(state["x"] - measured.x, state["y"] - measured.y) > position_tolerance
+            or abs(state["v"] - measured.speed) > speed_tolerance):
+        return measured, None
+    i = int(np.clip(np.searchsorted(previous.t, t, side="right") - 1, 0, len(previous.t) - 2))
+    jerk = float((previous.a[i + 1] - previous.a[i]) / (previous.t[i + 1] - previous.t[i]))
+    curvature = state["yaw_rate"] / state["v"] if state["v"] > 1e-6 else measured.curvature
+    return EgoState(state["x"], state["y"], state["heading"], state["v"], state["a"], curvature), jerk
 
 
 # --------------------------------------------------------------------------------------------

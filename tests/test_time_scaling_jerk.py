@@ -26,6 +26,7 @@ from planners.time_scaling import (
     path_jerk,
     speed_derivatives,
     speed_second_derivative,
+    stitched_start,
 )
 
 JERK_MAX = 4.0  # [m/s^3] about nuPlan's longitudinal jerk bound (4.13)
@@ -253,6 +254,33 @@ def test_stitched_replan_joins_with_continuous_speed_acceleration_and_jerk(scale
     slope_a = (3 * near_a.a[2] - 4 * near_a.a[1] + near_a.a[0]) / (near_a.t[2] - near_a.t[0])
     slope_b = (-3 * tr_b.a[0] + 4 * tr_b.a[1] - tr_b.a[2]) / (tr_b.t[2] - tr_b.t[0])
     assert slope_b == pytest.approx(slope_a, abs=0.02)
+
+
+def test_stitched_start_is_the_previous_plans_state_when_tracked_close(scaler: TimeScaler) -> None:
+    from planners.trajectory import EgoState
+
+    px, py = lane_change(60.0, 3.6)
+    res = scaler.solve(derivs(px, py, scaler.u_grid), v0=11.0, a0=0.0, v_target=18.0,
+                       limits=limits_with(18.0, JERK_MAX))
+    u = np.linspace(0.0, 1.0, 120)  # the planner's trajectory_samples
+    plan = res.trajectory(u, derivs(px, py, u))
+    t = 0.9
+    u_t = res.u_at(t)
+    exact = res.trajectory(np.append(u_t, 1.0), derivs(px, py, np.append(u_t, 1.0)))
+    measured = EgoState(exact.x[0] + 0.2, exact.y[0] - 0.1, 0.0, exact.v[0] + 0.3, acceleration=0.0)
+    start, jerk = stitched_start(plan, t, measured, position_tolerance=0.5, speed_tolerance=0.5)
+    assert start.x == pytest.approx(exact.x[0], abs=0.02) and start.y == pytest.approx(exact.y[0], abs=0.02)
+    assert start.speed == pytest.approx(exact.v[0], abs=0.01)
+    assert start.acceleration == pytest.approx(exact.a[0], abs=0.05)
+    assert start.heading == pytest.approx(exact.heading[0], abs=1e-3)
+    assert start.curvature == pytest.approx(exact.yaw_rate[0] / exact.v[0], abs=1e-4)
+    assert jerk == pytest.approx(res.jerk(u_t, derivs(px, py, u_t))[0], abs=0.2)
+    for far in (EgoState(exact.x[0] + 0.6, exact.y[0], 0.0, exact.v[0]), EgoState(exact.x[0], exact.y[0], 0.0, 9.0)):
+        assert stitched_start(plan, t, far, 0.5, 0.5) == (far, None)
+    assert stitched_start(plan, plan.t[-1] + 0.1, measured, 0.5, 0.5) == (measured, None)
+    assert stitched_start(None, t, measured, 0.5, 0.5) == (measured, None)
+    with pytest.raises(ValueError, match="speed_tolerance"):
+        stitched_start(plan, t, measured, 0.5, -1.0)
 
 
 def test_u_at_inverts_time_at(scaler: TimeScaler) -> None:
