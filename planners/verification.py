@@ -109,21 +109,26 @@ def oriented_plan_conflict(traj: TimedTrajectory, traffic_position: np.ndarray, 
     dp_rel = dp_ego[None] - velocity[:, None, :] * h[None, :, None]  # (n, m, 2)
     grow = 0.5 * (np.hypot(dp_rel[..., 0], dp_rel[..., 1]) + _EGO_RADIUS * np.abs(np.diff(theta))[None])  # (n, m)
     d = position[:, None, :] + mid[None, :, None] * velocity[:, None, :] - ego_mid[None]  # (n, m, 2)
-    theta_a = 0.5 * (theta[:-1] + theta[1:])
-    ua = np.stack([np.cos(theta_a), np.sin(theta_a)], axis=-1)[None]  # (1, m, 2)
-    na = np.stack([-ua[..., 1], ua[..., 0]], axis=-1)
-    ub = np.stack([np.cos(heading_b), np.sin(heading_b)], axis=-1)[:, None]  # (n, 1, 2)
-    nb = np.stack([-ub[..., 1], ub[..., 0]], axis=-1)
+    # Only pairs whose circumscribed circles meet can overlap: the exact test runs on those.
+    near = np.hypot(d[..., 0], d[..., 1]) <= _EGO_RADIUS * 2.0 + math.sqrt(2.0) * (grow + inflation)
+    vehicle, interval = np.nonzero(near)  # row-major: sorted by vehicle, then interval
+    if len(vehicle) == 0:
+        return None
+    d, grow = d[vehicle, interval], grow[vehicle, interval]  # (p, 2), (p,)
+    theta_a = 0.5 * (theta[interval] + theta[interval + 1])
+    ua = np.stack([np.cos(theta_a), np.sin(theta_a)], axis=-1)  # (p, 2)
+    na = np.stack([-ua[:, 1], ua[:, 0]], axis=-1)
+    ub = np.stack([np.cos(heading_b[vehicle]), np.sin(heading_b[vehicle])], axis=-1)
+    nb = np.stack([-ub[:, 1], ub[:, 0]], axis=-1)
     extents = (_HALF[0] + grow, _HALF[1] + grow, _HALF[0] + inflation, _HALF[1] + inflation)
     directions = (ua, na, ub, nb)
-    overlap = np.ones(d.shape[:2], dtype=bool)
+    overlap = np.ones(len(vehicle), dtype=bool)
     for axis in directions:  # separating-axis theorem: the 4 edge normals of two rectangles
         overlap &= np.abs(np.sum(d * axis, axis=-1)) <= _reach(axis, extents, directions)
-    hits = np.argwhere(overlap)
-    if len(hits) == 0:
+    if not overlap.any():
         return None
-    vehicle, interval = hits[np.argmin(hits[:, 1])]
-    return int(vehicle), float(ends[interval])
+    first = np.flatnonzero(overlap)[np.argmin(interval[overlap])]
+    return int(vehicle[first]), float(ends[interval[first]])
 
 
 def oriented_trajectory_collides(traj: TimedTrajectory, traffic_position: np.ndarray, traffic_velocity: np.ndarray,
