@@ -644,7 +644,7 @@ class TimeScaler:
         # normalised by v_target^2, grid weights ~1/k) is multiplied by k to get O(1) entries.
         self._fs = float(k)
         self._qps: dict[tuple[bool, bool], _QP] = {}
-        self._qp(False, False)
+        self._qp(limits.jerk_max is not None, False)  # the layout of the scaler's own limits, built now
 
     def _qp(self, jerk: bool, start_jerk: bool) -> _QP:
         """The OSQP problem with (``jerk``) or without the jerk rows and the start-jerk row, built on first use."""
