@@ -52,7 +52,7 @@ from planners.config import PlannerConfig, RulesConfig
 from planners.fallback import braking_trajectory, follow_speed, required_deceleration, stop_action
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, ellipse_semi_axes, single_observation
 from planners.primitives import OVERTAKE, CandidateSet, bicycle_course_curvature, prompt_lane_keeping
-from planners.rules import fallback_lane, follower_speed, hold_lane, start_blocked
+from planners.rules import fallback_target, follower_speed, hold_lane, start_blocked
 from planners.scene import Scene
 from planners.search import CandidateEvaluation, SearchContext, evaluate_situation, overtaken_vehicle
 from planners.selector import load_selector
@@ -188,7 +188,7 @@ class PaperPlanner:
             replanned = True
         if self.broker.state is BrokerState.STOP:
             scene = self._scene(d, obs)
-            action = stop_action(scene, self._fallback_lane_y(scene), self.tracker_config)
+            action = stop_action(scene, fallback_target(scene, self.home_lane, self.config), self.tracker_config)
         else:
             action = track(
                 self.plan.trajectory,
@@ -386,7 +386,7 @@ class PaperPlanner:
         cfg = self.config
         v0 = max(scene.ego_speed, 0.1)
         a0 = self.timing.start_acceleration(float(self.last_action[0]))
-        y_target = self._fallback_lane_y(scene)
+        y_target = fallback_target(scene, self.home_lane, self.config)
         lanes = scene.in_lane(scene.ego_lateral) | scene.in_lane(y_target)  # traffic in the lanes it drives through
         leader = scene.nearest_ahead(lanes)
         v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
@@ -397,12 +397,6 @@ class PaperPlanner:
             0
         ][0]
         return braking_trajectory(path, v0, a0, decel, v_end)
-
-    def _fallback_lane_y(self, scene: Scene) -> float:
-        """Lane centre [m] the fallback and SYSTEM-STOP steer to (rule ``fallback_lane``; off: the home lane)."""
-        if self.config.rules.fallback_lane:
-            return fallback_lane(scene, self.home_lane, self.config)
-        return scene.lane_y(scene.ego_lane if self.home_lane is None else self.home_lane)
 
     # ------------------------------------------------------------------ inspection
     def evaluate_candidates(self, observation: np.ndarray) -> CandidateEvaluation:

@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # the search module calls the rules; the rules only read its 
 __all__ = [
     "creep_start",
     "fallback_lane",
+    "fallback_target",
     "follower_speed",
     "hold_lane",
     "pass_speed",
@@ -98,6 +99,14 @@ def fallback_lane(scene: Scene, home_lane: int | None, config: PlannerConfig) ->
     ):
         target = came_from
     return LANE_WIDTH * float(target)
+
+
+def fallback_target(scene: Scene, home_lane: int | None, config: PlannerConfig) -> float:
+    """Lane centre [m] the SLOW-DOWN fallback and SYSTEM-STOP steer to: rule ``fallback_lane`` where it
+    is on, else the home lane (the ego's own lane before a home lane is known)."""
+    if config.rules.fallback_lane:
+        return fallback_lane(scene, home_lane, config)
+    return scene.lane_y(scene.ego_lane if home_lane is None else home_lane)
 
 
 def hold_lane(

@@ -291,7 +291,7 @@ def test_follow_gap_preview_and_prompt_return_complete_the_pass(env_id, seed):
 def test_no_overtaking_time_scaling_when_the_decision_does_not_depend_on_it():
     """A slow car far ahead (not yet detected, FOLLOW-LANE whatever is feasible): the closed-loop
     replan time-scales only the executed lane keeping, while evaluate_candidates (and the data set's
-    recording planner) still time-scale the admissible overtaking candidates (_overtake_wanted)."""
+    recording planner) still time-scale the admissible overtaking candidates (planners.search.overtake_wanted)."""
     env = gym.make("overtake-v0")
     scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 14.0}, "vehicles": [{"lane": 1, "x": 190.0, "speed": 6.0}]}
     obs, _ = env.reset(seed=0, options={"scenario": scenario})

@@ -117,10 +117,11 @@ def test_fallback_lane_steps_one_lane_at_a_time_and_holds_beside_a_vehicle():
     assert R.fallback_lane(_scene([[30.0, 4.0]], [5.0], 2.5), 1, CFG) == 4.0
 
 
-def test_fallback_lane_switched_off_steers_to_the_home_lane():
-    planner = HeuristicPerturbationPlanner(gym.make("overtake-dense-v0"), rules={"fallback_lane": False})
-    planner.home_lane = 0
-    assert planner._fallback_lane_y(_scene([[2.0, 4.1]], [5.0], 7.4)) == 0.0
+def test_fallback_target_is_the_rule_or_with_it_off_the_home_lane():
+    scene = _scene([[2.0, 4.1]], [5.0], 7.4)
+    assert R.fallback_target(scene, 0, CFG) == R.fallback_lane(scene, 0, CFG) == 8.0
+    off = CFG.with_rules({"fallback_lane": False})
+    assert R.fallback_target(scene, 0, off) == 0.0 and R.fallback_target(scene, None, off) == 8.0
 
 
 def test_follower_speed_keeps_ahead_of_a_car_close_behind():

@@ -13,7 +13,7 @@ import pytest
 import overtake_env  # noqa: F401
 import planners.search as search
 from planners import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
-from planners import selector_training as svm_dataset
+from planners import selector_training as training
 from planners.primitives import PrimitiveConfig, candidate_family
 from planners.selector import (
     DEFAULT_MODEL_PATH,
@@ -80,10 +80,10 @@ def test_optimal_labels_match_brute_force_with_ties_and_none():
 
 def test_feasibility_rule_and_dataset_row_on_a_hand_built_scenario():
     env = gym.make("overtake-v0")
-    planner = svm_dataset._recording_planner(env)
+    planner = training._recording_planner(env)
     obs, _ = env.reset(seed=0, options={"scenario": CLEAR})
     planner.predict(obs)
-    row = svm_dataset._row(planner, obs, scenario=3, seed=7, env_id="overtake-v0", step=0, replan=0)
+    row = training._row(planner, obs, scenario=3, seed=7, env_id="overtake-v0", step=0, replan=0)
     ev = planner.last_search[1]
     assert [row[f"f{k}"] for k in range(N_FEATURES)] == pytest.approx(obs[:N_FEATURES].astype(float).tolist())
     assert row["front_speed"] == pytest.approx(6.0, abs=0.5) and ev.best_overtake is not None
@@ -142,25 +142,25 @@ def test_lane_features_match_a_per_vehicle_loop():
 
 
 def test_split_is_by_scenario_seed_and_seeds_stay_below_evaluation_range():
-    table = svm_dataset.scenario_table(680, 0)
+    table = training.scenario_table(680, 0)
     seeds = [s for _, s, _ in table]
-    assert len(set(seeds)) == 680 and max(seeds) < svm_dataset.TRAINING_SEED_LIMIT
-    assert {e for _, _, e in table} == set(svm_dataset.ENV_IDS)
-    test = svm_dataset.split_scenarios(680, 0, 0.2)
+    assert len(set(seeds)) == 680 and max(seeds) < training.TRAINING_SEED_LIMIT
+    assert {e for _, _, e in table} == set(training.ENV_IDS)
+    test = training.split_scenarios(680, 0, 0.2)
     assert test.sum() == 136
-    assert np.array_equal(test, svm_dataset.split_scenarios(680, 0, 0.2))
-    assert not np.array_equal(test, svm_dataset.split_scenarios(680, 1, 0.2))
+    assert np.array_equal(test, training.split_scenarios(680, 0, 0.2))
+    assert not np.array_equal(test, training.split_scenarios(680, 1, 0.2))
     with pytest.raises(ValueError, match="reserved for evaluation"):
-        svm_dataset.scenario_table(100, 9950)
+        training.scenario_table(100, 9950)
 
 
 def test_generated_rows_never_share_a_seed_across_splits():
-    df, episodes = svm_dataset.generate_dataset(scenarios=2, seed=5, stride=4, max_states=2, test_fraction=0.5,
+    df, episodes = training.generate_dataset(scenarios=2, seed=5, stride=4, max_states=2, test_fraction=0.5,
                                                 workers=1, progress=False)
     train, test = set(df.seed[df.split == "train"]), set(df.seed[df.split == "test"])
     assert train and test and not train & test and train | test == {5, 6}
     assert len(episodes) == 2 and (df.N == 80).all() and (df.c == 8).all() and (df.m == 10).all()
-    s, ok = svm_dataset.candidate_table(df, ClassLayout())
+    s, ok = training.candidate_table(df, ClassLayout())
     assert np.array_equal(df.label.to_numpy(), optimal_labels(s, ok, ClassLayout()))
 
 
@@ -177,7 +177,7 @@ def test_evaluate_selector_metrics_on_synthetic_rows():
         row |= {f"s{j}": s[j] for j in range(80)} | {f"ok{j}": ok[j] for j in range(80)}
         row |= {"best": 0 if kind == "class0" else (30 if kind == "class3" else -1), "n": 6}
         rows.append(row)
-    metrics = svm_dataset.evaluate_selector(fixed_selector(0), pd.DataFrame(rows))
+    metrics = training.evaluate_selector(fixed_selector(0), pd.DataFrame(rows))
     assert metrics["top1"] == pytest.approx(1 / 3)  # only the class-0 row
     assert metrics["equivalence_class"] == pytest.approx(2 / 3)  # class 3 is missed without widening
     assert metrics["equivalence_widened"] == pytest.approx(1.0)  # ... and found at level 2 (all N)
@@ -190,7 +190,7 @@ def test_evaluate_selector_metrics_on_synthetic_rows():
     assert metrics["majority_label"] == 0 and metrics["majority_top1"] == pytest.approx(1 / 3)
     assert metrics["lane_keeping_top1"] == pytest.approx(1 / 3) and metrics["lane_keeping_nontrivial_top1"] == 0.0
     assert metrics["balanced_top1"] == pytest.approx(1 / 3)
-    with_majority = svm_dataset.evaluate_selector(fixed_selector(0), pd.DataFrame(rows), majority=3)
+    with_majority = training.evaluate_selector(fixed_selector(0), pd.DataFrame(rows), majority=3)
     assert with_majority["majority_top1"] == pytest.approx(1 / 3) and with_majority["majority_nontrivial_top1"] == 1.0
 
 
@@ -200,7 +200,7 @@ def test_balanced_accuracy_matches_sklearn():
     rng = np.random.default_rng(3)
     y, pred = rng.integers(0, 5, 300), rng.integers(0, 5, 300)
     y[:100] = 2  # unbalanced
-    assert svm_dataset.balanced_accuracy(y, pred) == pytest.approx(balanced_accuracy_score(y, pred))
+    assert training.balanced_accuracy(y, pred) == pytest.approx(balanced_accuracy_score(y, pred))
 
 
 # ------------------------------------------------------------------------------ model
