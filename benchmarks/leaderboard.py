@@ -35,7 +35,7 @@ import numpy as np
 from scipy import stats
 
 from benchmarks.metrics import BOOL_METRICS, COMFORT_BOUNDS, SCORE_WEIGHTS
-from benchmarks.policies import MIN_TRAIN_SEEDS, TRAIN_STEPS, train_command
+from benchmarks.policies import MIN_TRAIN_SEEDS, TRAIN_STEPS, train_command, zero_shot_source
 from benchmarks.results_io import KEY_FIELDS, ROW_FIELDS, TIMING_FIELDS, image_format, write_atomic
 from benchmarks.runner import SPLITS, TRAINING_SEED_LIMIT, split_of_seed
 
@@ -401,6 +401,19 @@ def _method_lines(confidence: float) -> list[str]:
     ]
 
 
+def _zero_shot_lines(order: Sequence[tuple[str, str]]) -> list[str]:
+    """The trained rows evaluated zero-shot, with the env their checkpoints were trained on ([] if none)."""
+    entries = [(policy, env_id, zero_shot_source(policy, env_id)) for policy, env_id in order if policy in TRAIN_STEPS]
+    entries = [e for e in entries if e[2] is not None]
+    if not entries:
+        return []
+    return ["## Zero-shot rows", "",
+            "These trained policies have no checkpoints of their own on the env: they run, unchanged, the "
+            "checkpoints of the constant-traffic env of the same layout.", "",
+            *(f"- `{policy}` on `{env_id}`: checkpoints trained on `{source}`" for policy, env_id, source in entries),
+            ""]
+
+
 def _skipped_lines(skipped: dict[tuple[str, str], str] | None) -> list[str]:
     if not skipped:
         return []
@@ -459,6 +472,7 @@ def markdown_report(rows: Sequence[dict[str, Any]], command: str, skipped: dict[
         *_table(agg, DETAIL_COLUMNS, order),
         "",
         *_train_seed_section(rows, order, confidence),
+        *_zero_shot_lines(order),
         *_skipped_lines(skipped),
     ])
 

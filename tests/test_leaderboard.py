@@ -118,6 +118,15 @@ def test_aggregate_synthetic_rows() -> None:
     assert f"| a | e | 10 | - | {a['score'].format(digits=3)} | 0.20 [0.06, 0.51] |" in text  # score, at fault
     assert "## Training seeds" not in text
     assert "`ppo` on `e`: no checkpoint" in text
+    assert "## Zero-shot rows" not in text
+
+
+def test_markdown_names_the_zero_shot_rows() -> None:
+    rows = [_synthetic_row("ppo", env, i, success=True, collision=False, t=5.0)
+            for env in ("overtake-v0", "overtake-reactive-v0") for i in range(2)]
+    text = L.markdown_report(rows, "cmd", version="0", date="d")
+    assert "- `ppo` on `overtake-reactive-v0`: checkpoints trained on `overtake-v0`" in text
+    assert "`ppo` on `overtake-v0`:" not in text.split("## Zero-shot rows")[1]
 
 
 # --------------------------------------------------------------------------- CSV cache
