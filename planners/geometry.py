@@ -60,8 +60,8 @@ def single_observation(obs: Any, size: int, owner: str = "policy") -> tuple[np.n
     arr = np.asarray(obs, dtype=np.float64)
     batched = arr.shape == (1, size)
     if not batched and arr.shape != (size,):
-        raise ValueError(f"{owner}.predict takes one observation of shape ({size},) or a batch of one "
-                         f"(1, {size}), got shape {arr.shape}")
+        raise ValueError(f"{owner}.predict: observation must have shape ({size},) or (1, {size}) (a batch of one), "
+                         f"got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{owner}.predict: the observation contains NaN or infinity")
     return (arr[0] if batched else arr), batched

@@ -17,11 +17,12 @@ import numpy as np
 from highway_env.vehicle.controller import ControlledVehicle
 
 from overtake_env.features import FeatureLayout
+from planners.geometry import (  # shared with the paper planner: highway-env's sizes, the predict batch helper
+    LANE_WIDTH,
+    VEHICLE_LENGTH,
+    single_observation,
+)
 
-LANE_WIDTH = 4.0
-"""highway-env ``StraightLane.DEFAULT_WIDTH`` [m]; lane ``i`` is centred at ``y = 4 i``."""
-VEHICLE_LENGTH = 5.0
-"""highway-env ``Vehicle.LENGTH`` [m]."""
 __all__ = [
     "LANE_WIDTH",
     "VEHICLE_LENGTH",
@@ -157,18 +158,6 @@ class Scene:
             ego_speed=max(d.ego_speed, 0.0),
             ego_lane=int(lane_of(d.ego_lateral, context.lanes_count)),
         )
-
-
-def single_observation(obs: Any, size: int) -> tuple[np.ndarray, bool]:
-    """Accept one observation (size,) or an SB3-style batch of one (1, size)."""
-    arr = np.asarray(obs, dtype=np.float64)
-    if arr.shape == (1, size):
-        return arr[0], True
-    if arr.shape != (size,):
-        raise ValueError(f"observation must have shape ({size},) or (1, {size}), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError("observation contains NaN or infinity")
-    return arr, False
 
 
 # --------------------------------------------------------------------------- lane keeping
