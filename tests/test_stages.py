@@ -1,0 +1,118 @@
+"""The public stage functions of the paper planner (planners.scene, screening, verification,
+fallback, timing, selector tiers): a Scene or arrays in, a decision out, checked against
+kinematics, brute force or the planner's own closed loop."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import overtake_env  # noqa: F401
+from planners import PaperPlanner, PlannerConfig, Scene
+from planners.fallback import braking_trajectory, required_deceleration, stop_action
+from planners.geometry import ellipse_semi_axes, inside_ellipse
+from planners.primitives import candidate_family
+from planners.selector import search_tiers
+from planners.timing import CandidateTiming
+from planners.tracker import TrackerConfig
+from planners.trajectory import EgoState, TimedTrajectory
+from planners.verification import trajectory_collides
+
+CFG = PlannerConfig()
+
+
+def test_scene_from_a_real_observation_matches_the_env_traffic():
+    env = gym.make("overtake-dense-v0")
+    obs, info = env.reset(seed=0)
+    planner = PaperPlanner(env)
+    d = planner.layout.decode(obs)
+    scene = Scene.from_observation(d, planner.lanes_count, planner.layout.paper_features(obs))
+    assert len(scene.position) == int(d.present.sum()) and scene.lanes_count == 3
+    np.testing.assert_allclose(scene.position[:, 1] - d.ego_lateral, d.rel_position[d.present, 1])
+    np.testing.assert_allclose(scene.velocity[:, 0], d.velocity[d.present])
+    assert scene.ego_lane == info["lane_index"]
+
+
+def test_braking_profile_follows_constant_deceleration_kinematics():
+    path = np.stack([np.linspace(0.0, 80.0, 401), np.zeros(401)], axis=1)
+    traj = braking_trajectory(path, v0=12.0, a0=0.0, deceleration=3.0, v_end=4.0)
+    s = traj.x
+    np.testing.assert_allclose(traj.v, np.sqrt(np.maximum(144.0 - 6.0 * s, 16.0)), atol=1e-9)  # v^2 = v0^2 - 2 a s
+    assert traj.t[np.argmax(traj.v <= 4.0 + 1e-9)] == pytest.approx((12.0 - 4.0) / 3.0, abs=0.05)  # v = v0 - a t
+    stop = braking_trajectory(path, v0=12.0, a0=0.0, deceleration=3.0, v_end=0.0)
+    assert stop.v[-1] < 1e-3 and stop.x[-1] == pytest.approx(144.0 / 6.0, abs=0.25)  # stopping distance v0^2 / 2a
+    start = braking_trajectory(path, v0=0.5, a0=0.0, deceleration=1.5, v_end=6.0)  # the creep start-up
+    assert start.v.max() == pytest.approx(6.0) and np.all(np.diff(start.v) >= -1e-12)
+
+
+def test_verification_agrees_with_a_brute_force_ellipse_check():
+    rng = np.random.default_rng(4)
+    axes = ellipse_semi_axes(0.0, 0.0)
+    t = np.linspace(0.0, 4.0, 81)
+    ego = TimedTrajectory(t=t, x=12.0 * t, y=0.2 * t, heading=np.zeros_like(t), v=np.full_like(t, 12.0),
+                          a=np.zeros_like(t), yaw_rate=np.zeros_like(t))
+    for _ in range(200):
+        pos = rng.uniform([-20.0, -6.0], [60.0, 6.0], size=(3, 2))
+        vel = np.stack([rng.uniform(-10.0, 15.0, 3), np.zeros(3)], axis=1)
+        keep = t <= 3.0
+        brute = any(inside_ellipse(ego.x[k] - (pos[i, 0] + t[k] * vel[i, 0]), ego.y[k] - pos[i, 1], axes)
+                    for i in range(3) for k in np.flatnonzero(keep))
+        assert trajectory_collides(ego, pos, vel, axes, 3.0) == brute
+    assert not trajectory_collides(ego, np.zeros((0, 2)), np.zeros((0, 2)), axes, 3.0)
+
+
+def test_fallback_deceleration_stops_the_closing_in_the_room_left():
+    axes = ellipse_semi_axes(0.0, 0.0)
+    scene = Scene.from_traffic([[15.0, 0.0]], [5.0], ego_lateral=0.0, ego_speed=15.0)
+    room = 15.0 - axes[0] - 1.0  # closing 10 m/s over 6.9 m: v^2 / (2 d) = 7.2 m/s^2 > the configured 3
+    assert required_deceleration(scene, 0, axes, CFG, 10.0) == pytest.approx(10.0**2 / (2.0 * room))
+    assert required_deceleration(scene, 0, axes, CFG, 6.0) == 6.0  # at most the action bound
+    far = Scene.from_traffic([[30.0, 0.0]], [5.0], ego_lateral=0.0, ego_speed=15.0)  # 2.3 m/s^2 would do
+    assert required_deceleration(far, 0, axes, CFG, 10.0) == CFG.extensions.fallback_deceleration
+    assert required_deceleration(scene, None, axes, CFG, 6.0) == CFG.extensions.fallback_deceleration
+    slow = Scene.from_traffic([[30.0, 0.0]], [20.0], ego_lateral=0.0, ego_speed=15.0)  # not closing
+    assert required_deceleration(slow, 0, axes, CFG, 6.0) == CFG.extensions.fallback_deceleration
+
+
+def test_system_stop_brakes_at_the_bound_and_steers_to_the_lane():
+    tracker = TrackerConfig(acceleration_bounds=(-6.0, 3.0), steering_bounds=(-0.5, 0.5))
+    moving = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=1.0, ego_speed=8.0)
+    action = stop_action(moving, 0.0, tracker)
+    assert action[0] == -6.0 and action[1] < 0.0  # brake, steer back towards y = 0
+    stopped = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=0.0)
+    assert stop_action(stopped, 0.0, tracker).tolist() == [0.0, 0.0]
+
+
+def test_candidate_timing_reaches_the_target_and_counts_solves():
+    timing = CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0))
+    ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0)
+    family = candidate_family(ego, 0.0, 4.0, 60.0, CFG.primitives)
+    empty = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=12.0)
+    traj, creep = timing.profile(family, 0, 14.0, empty, 0.0)
+    assert not creep and timing.solves == 1 and traj.v[0] == pytest.approx(12.0, abs=1e-3) and traj.v[-1] > 13.0
+    blocker = Scene.from_traffic([[8.0, 0.0]], [0.0], ego_lateral=0.0, ego_speed=12.0)  # standing car ahead
+    assert timing.profile(family, 0, 14.0, blocker, 0.0) is None  # verification rejects the plan
+    assert timing.profile(family, 0, float("nan"), empty, 0.0) is None
+    crawl = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=1.0)
+    slow_family = candidate_family(EgoState(x=0.0, y=0.0, heading=0.0, speed=1.0), 0.0, 4.0, 60.0, CFG.primitives)
+    assert timing.profile(slow_family, 0, 8.0, crawl, 0.0)[1]  # rule creep: the start-up profile
+    no_creep = CandidateTiming(CFG.with_rules({"creep": False}), ellipse_semi_axes(0.0, 0.0))
+    result = no_creep.profile(slow_family, 0, 8.0, crawl, 0.0)
+    assert result is None or not result[1]
+
+
+def test_search_tiers_of_a_plain_callable_and_of_the_svm():
+    ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0)
+    family = candidate_family(ego, 0.0, 4.0, 60.0, CFG.primitives)
+    features = np.zeros(25)
+    assert search_tiers(lambda f, fam: None, features, family) == (None, None)
+    label, tiers = search_tiers(lambda f, fam: np.arange(1, 5), features, family)
+    assert label is None and [t.tolist() for t in tiers] == [[1, 2, 3, 4]]
+    planner = PaperPlanner(gym.make("overtake-v0"))
+    env = gym.make("overtake-v0")
+    obs, _ = env.reset(seed=0)
+    paper = planner.layout.paper_features(obs)
+    label, tiers = search_tiers(planner.selector, paper, family, 0.5)
+    assert 0 <= label <= planner.selector.layout.none_label and len(tiers) == 3 and len(tiers[-1]) == 80
+    assert search_tiers(planner.selector, paper, family, 0.5)[0] == label  # stateless: same input, same tiers
