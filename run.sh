@@ -8,6 +8,7 @@
 #                                    the committed results/leaderboard.csv (exit status 0 iff it
 #                                    reproduced); --update-reference rewrites results/
 #   ./run.sh test [pytest args]      the test suite (fast by default; -m slow for the slow ones)
+#   ./run.sh lint [paths]            ruff check (the rules in pyproject.toml) over the tree or paths
 #   ./run.sh bench <name> [args]     a benchmark script: env_speed, planner_speed, ...
 #   ./run.sh bench-cli <args>        any overtake-bench subcommand (train, reproduce, table1, ...)
 #   ./run.sh zoo <rl_zoo3 args>      RL Baselines3 Zoo (rl_zoo3 train/enjoy/...) in its own venv
@@ -62,9 +63,10 @@ fi
 ensure_venv "$VENV" pyproject.toml constraints.txt -- -c constraints.txt -e '.[test]'
 case "$cmd" in
   test) exec "$VENV/bin/python" -m pytest "$@" ;;
+  lint) exec "$VENV/bin/ruff" check "${@:-.}" ;;
   leaderboard) exec "$VENV/bin/python" -m benchmarks.cli leaderboard "$@" ;;
   bench) name="$1"; shift; exec "$VENV/bin/python" -m "benchmarks.$name" "$@" ;;
   bench-cli) exec "$VENV/bin/python" -m benchmarks.cli "$@" ;;
   python) exec "$VENV/bin/python" "$@" ;;
-  *) echo "usage: ./run.sh {leaderboard|test|bench NAME|bench-cli ARGS|python ARGS|zoo RL_ZOO3_ARGS}" >&2; exit 2 ;;
+  *) echo "usage: ./run.sh {leaderboard|test|lint|bench NAME|bench-cli ARGS|python ARGS|zoo RL_ZOO3_ARGS}" >&2; exit 2 ;;
 esac

@@ -45,9 +45,10 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -133,11 +134,12 @@ __all__ = [
 class EpisodeRecord:
     """One env episode at 10 Hz: ground truth before every step and the control-step signals.
 
-    ``scenario`` is the spec the env ran (explicit or drawn from the seed). ``t``, ``ego`` (x, y, yaw, speed), ``traffic`` (x, y, vx, vy, heading) have K + 1 rows (state
-    at ``t_k``, the last one after the final step); ``acceleration`` and ``yaw_rate`` (K,) are the
-    env's finite differences over step k (held on ``[t_k, t_k+1)``); ``states`` (K,) the automaton
-    state at step k; ``plans`` the replans as (step k, true ego x at t_k, Plan); ``planned`` the reference the
-    tracker followed at step k (``v`` [m/s], ``a`` [m/s^2], ``yaw_rate`` [rad/s] of the current plan).
+    ``scenario`` is the spec the env ran (explicit or drawn from the seed). ``t``, ``ego`` (x, y, yaw,
+    speed), ``traffic`` (x, y, vx, vy, heading) have K + 1 rows (state at ``t_k``, the last one after the
+    final step); ``acceleration`` and ``yaw_rate`` (K,) are the env's finite differences over step k
+    (held on ``[t_k, t_k+1)``); ``states`` (K,) the automaton state at step k; ``plans`` the replans as
+    (step k, true ego x at t_k, Plan); ``planned`` the reference the tracker followed at step k (``v``
+    [m/s], ``a`` [m/s^2], ``yaw_rate`` [rad/s] of the current plan).
     """
 
     env_id: str
@@ -249,17 +251,33 @@ class _Recorder:
         """The finished :class:`EpisodeRecord` (``info``: the last step's)."""
         crashed = bool(info["crashed"])
         return EpisodeRecord(
-            env_id=env_id, scenario=env.unwrapped.scenario, t=np.array(self.t), ego=np.array(self.ego),
-            traffic=np.array(self.traffic), acceleration=np.array(self.acc), yaw_rate=np.array(self.yaw),
-            states=self.states, plans=self.plans, crashed=crashed,
-            planned={k: np.array(v) for k, v in self.planned.items()}, success=bool(info["is_success"]),
-            collided_with=int(info["collided_with"]) if crashed and info["collided_with"] >= 0 else None, frames=frames,
+            env_id=env_id,
+            scenario=env.unwrapped.scenario,
+            t=np.array(self.t),
+            ego=np.array(self.ego),
+            traffic=np.array(self.traffic),
+            acceleration=np.array(self.acc),
+            yaw_rate=np.array(self.yaw),
+            states=self.states,
+            plans=self.plans,
+            crashed=crashed,
+            planned={k: np.array(v) for k, v in self.planned.items()},
+            success=bool(info["is_success"]),
+            collided_with=int(info["collided_with"]) if crashed and info["collided_with"] >= 0 else None,
+            frames=frames,
         )
 
 
-def record_episode(env_id: str, scenario: dict | None, *, sigma: float | None = FIGURE_SIGMA,
-                   seed: int = FIGURE_SEED, factory: PlannerFactory | None = None, max_time: float | None = None,
-                   render: bool = False) -> EpisodeRecord:
+def record_episode(
+    env_id: str,
+    scenario: dict | None,
+    *,
+    sigma: float | None = FIGURE_SIGMA,
+    seed: int = FIGURE_SEED,
+    factory: PlannerFactory | None = None,
+    max_time: float | None = None,
+    render: bool = False,
+) -> EpisodeRecord:
     """Run one closed-loop PaperPlanner episode and record it (frames with the plan drawn if ``render``)."""
     env = _make_env(env_id, sigma, render)
     try:
@@ -288,8 +306,15 @@ def record_episode(env_id: str, scenario: dict | None, *, sigma: float | None = 
         env.close()
 
 
-def replay_trajectory(env_id: str, scenario: dict, trajectory: Any, *, sigma: float | None = FIGURE_SIGMA,
-                      seed: int = FIGURE_SEED, duration: float | None = None) -> EpisodeRecord:
+def replay_trajectory(
+    env_id: str,
+    scenario: dict,
+    trajectory: Any,
+    *,
+    sigma: float | None = FIGURE_SIGMA,
+    seed: int = FIGURE_SEED,
+    duration: float | None = None,
+) -> EpisodeRecord:
     """Execute one fixed plan (local frame, x origin = ego start) with the planner's tracker, no replanning.
 
     Runs for ``duration`` (default: the trajectory's) or until the env terminates; the tracker
@@ -362,9 +387,14 @@ def unscaled_trajectory(planner: Any, plan: Any, v0: float, a0: float = 0.0) -> 
     return result.trajectory(u_out, [d[0] for d in family.derivatives(u_out, 2)]), result.status
 
 
-def scaling_comparison(scenario: dict = OVERTAKE_SCENARIO, env_id: str = "overtake-v0", *,
-                       sigma: float = FIGURE_SIGMA, seed: int = FIGURE_SEED,
-                       factory: PlannerFactory | None = None) -> ScalingComparison:
+def scaling_comparison(
+    scenario: dict = OVERTAKE_SCENARIO,
+    env_id: str = "overtake-v0",
+    *,
+    sigma: float = FIGURE_SIGMA,
+    seed: int = FIGURE_SEED,
+    factory: PlannerFactory | None = None,
+) -> ScalingComparison:
     """Plan once at T0, then drive that plan with the tracker at its scale ``s`` and at ``s = 1``."""
     env = _make_env(env_id, sigma, render=False)
     try:
@@ -385,10 +415,21 @@ def scaling_comparison(scenario: dict = OVERTAKE_SCENARIO, env_id: str = "overta
     scaled_run = replay_trajectory(env_id, scenario, plan.trajectory, sigma=sigma, seed=seed)
     unscaled_run = replay_trajectory(env_id, scenario, unscaled, sigma=sigma, seed=seed)
     return ScalingComparison(
-        scenario=scenario, plan=plan, candidate=int(plan.candidate), s=float(plan.scale) * nominal / desired,
-        s_pass=float(plan.scale), nominal_speed=nominal, desired_speed=desired, v0=v0,
-        scaled=plan.trajectory, unscaled=unscaled, unscaled_status=status,
-        scaled_run=scaled_run, unscaled_run=unscaled_run, predicted_class=predicted, selector_label=label,
+        scenario=scenario,
+        plan=plan,
+        candidate=int(plan.candidate),
+        s=float(plan.scale) * nominal / desired,
+        s_pass=float(plan.scale),
+        nominal_speed=nominal,
+        desired_speed=desired,
+        v0=v0,
+        scaled=plan.trajectory,
+        unscaled=unscaled,
+        unscaled_status=status,
+        scaled_run=scaled_run,
+        unscaled_run=unscaled_run,
+        predicted_class=predicted,
+        selector_label=label,
     )
 
 
@@ -467,8 +508,15 @@ def _pyplot() -> Any:
     return plt
 
 
-_RC = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8,
-       "figure.dpi": DPI, "savefig.dpi": DPI, "path.simplify": False}
+_RC = {
+    "font.size": 9,
+    "axes.titlesize": 10,
+    "axes.labelsize": 9,
+    "legend.fontsize": 8,
+    "figure.dpi": DPI,
+    "savefig.dpi": DPI,
+    "path.simplify": False,
+}
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -486,8 +534,14 @@ def _draw_road(ax: Any, lanes: int, x_range: tuple[float, float]) -> None:
     for i in range(lanes + 1):
         y = LANE_WIDTH * (i - 0.5)
         edge = i in (0, lanes)
-        ax.plot([lo, hi], [y, y], color="0.3" if edge else "0.55", lw=1.2 if edge else 0.8,
-                ls="-" if edge else (0, (6, 6)), zorder=1)
+        ax.plot(
+            [lo, hi],
+            [y, y],
+            color="0.3" if edge else "0.55",
+            lw=1.2 if edge else 0.8,
+            ls="-" if edge else (0, (6, 6)),
+            zorder=1,
+        )
     ax.set_xlim(lo, hi)
     ax.set_ylim(LANE_WIDTH * (lanes - 0.5) + 2.6, -LANE_WIDTH / 2 - 2.6)  # inverted: lane 0 on top
     ax.set_xlabel("x along the road [m]")
@@ -503,17 +557,37 @@ def _box(ax: Any, x: float, y: float, heading: float, length: float, width: floa
     ax.add_patch(patch)
 
 
-def _draw_vehicle(ax: Any, state: np.ndarray, color: str, label: str | None, inflate: float,
-                  label_side: float) -> None:
+def _draw_vehicle(ax: Any, state: np.ndarray, color: str, label: str | None, inflate: float, label_side: float) -> None:
     """A 5 m x 2 m vehicle; traffic also gets its inflated extent (+ ``inflate`` m on every side)."""
     x, y, heading = float(state[0]), float(state[1]), float(state[2])
     if inflate > 0.0:
-        _box(ax, x, y, heading, LENGTH + 2 * inflate, WIDTH + 2 * inflate, facecolor=color, alpha=0.18,
-             edgecolor=color, lw=0.8, ls="--", zorder=2)
+        _box(
+            ax,
+            x,
+            y,
+            heading,
+            LENGTH + 2 * inflate,
+            WIDTH + 2 * inflate,
+            facecolor=color,
+            alpha=0.18,
+            edgecolor=color,
+            lw=0.8,
+            ls="--",
+            zorder=2,
+        )
     _box(ax, x, y, heading, LENGTH, WIDTH, facecolor=color, edgecolor="black", lw=0.6, alpha=0.9, zorder=3)
     if label:
-        ax.text(x, y + label_side * (WIDTH / 2 + inflate + 0.9), label, color=color, ha="center",
-                va="center", fontsize=8, fontweight="bold", zorder=4)
+        ax.text(
+            x,
+            y + label_side * (WIDTH / 2 + inflate + 0.9),
+            label,
+            color=color,
+            ha="center",
+            va="center",
+            fontsize=8,
+            fontweight="bold",
+            zorder=4,
+        )
 
 
 def _traffic_colors(record: EpisodeRecord) -> list[str]:
@@ -529,8 +603,15 @@ def _traffic_heading(row: np.ndarray) -> float:
     return 0.0 if abs(math.cos(float(row[4]))) > 0.5 else float(row[4])
 
 
-def _draw_snapshots(ax: Any, record: EpisodeRecord, idx: np.ndarray, inflate: float, lanes: int,
-                    x_range: tuple[float, float] | None = None, path_until: int | None = None) -> None:
+def _draw_snapshots(
+    ax: Any,
+    record: EpisodeRecord,
+    idx: np.ndarray,
+    inflate: float,
+    lanes: int,
+    x_range: tuple[float, float] | None = None,
+    path_until: int | None = None,
+) -> None:
     """Road, driven paths and every vehicle at the snapshot steps ``idx`` labelled T0, T1, ..."""
     end = len(record.t) if path_until is None else path_until + 1
     xs = np.concatenate([record.ego[idx, 0], record.traffic[idx, :, 0].ravel()])
@@ -560,8 +641,13 @@ def _legend_handles(inflate: float, sigma: float, k_sigma: float, extra: Sequenc
         Patch(facecolor=EGO_BLUE, edgecolor="black", label="autonomous vehicle"),
         Patch(facecolor=FRONT_GREEN, edgecolor="black", label="front vehicle"),
         Patch(facecolor=SIDE_RED, edgecolor="black", label="side vehicle"),
-        Patch(facecolor="0.6", alpha=0.3, edgecolor="0.3", ls="--",
-              label=f"uncertainty: extent + {k_sigma:g}$\\sigma$ = {inflate:.2f} m ($\\sigma$ = {sigma:g} m)"),
+        Patch(
+            facecolor="0.6",
+            alpha=0.3,
+            edgecolor="0.3",
+            ls="--",
+            label=f"uncertainty: extent + {k_sigma:g}$\\sigma$ = {inflate:.2f} m ($\\sigma$ = {sigma:g} m)",
+        ),
         *extra,
     ]
 
@@ -602,8 +688,9 @@ def _plot_speed_acceleration(ax: Any, record: EpisodeRecord, snap_t: np.ndarray,
     ax2.axhline(0.0, color=FRONT_GREEN, lw=0.4, alpha=0.5)
     _mark_times(ax, snap_t)
     ax.set_xlim(record.t[0], record.t[-1])
-    ax.legend(handles=[*lv, *lvp, *la, *lap, *shade], loc="upper left", bbox_to_anchor=(0.0, -0.2), ncol=5,
-              framealpha=0.9)
+    ax.legend(
+        handles=[*lv, *lvp, *la, *lap, *shade], loc="upper left", bbox_to_anchor=(0.0, -0.2), ncol=5, framealpha=0.9
+    )
     ax.set_title(title)
 
 
@@ -619,8 +706,10 @@ def _k_sigma() -> float:
 
 
 def _jump_text(j: dict[str, float]) -> str:
-    return (f"max change per 0.1 s step: speed {j['speed_mps']:.2f} m/s, acceleration "
-            f"{j['acceleration_mps2']:.2f} m/s$^2$, yaw rate {j['yaw_rate_radps']:.3f} rad/s")
+    return (
+        f"max change per 0.1 s step: speed {j['speed_mps']:.2f} m/s, acceleration "
+        f"{j['acceleration_mps2']:.2f} m/s$^2$, yaw rate {j['yaw_rate_radps']:.3f} rad/s"
+    )
 
 
 def plot_fig7(record: EpisodeRecord, path: Path, sigma: float = FIGURE_SIGMA) -> dict[str, Any]:
@@ -633,12 +722,22 @@ def plot_fig7(record: EpisodeRecord, path: Path, sigma: float = FIGURE_SIGMA) ->
     with plt.rc_context(_RC):
         fig, axes = plt.subplots(3, 1, figsize=(10, 9.2), gridspec_kw={"height_ratios": [1.25, 1, 0.8]})
         _draw_snapshots(axes[0], record, idx, inflate, lanes=2)
-        axes[0].legend(handles=_legend_handles(inflate, sigma, k_sigma), loc="upper left", ncol=4,
-                       bbox_to_anchor=(0.0, -0.28), framealpha=0.9)
+        axes[0].legend(
+            handles=_legend_handles(inflate, sigma, k_sigma),
+            loc="upper left",
+            ncol=4,
+            bbox_to_anchor=(0.0, -0.28),
+            framealpha=0.9,
+        )
         outcome = "collision" if record.crashed else ("overtake completed" if record.success else "time out")
-        axes[0].set_title(f"(a) {record.env_id}: positions at T0..T4 = "
-                          + ", ".join(f"{record.t[k]:.1f}" for k in idx) + f" s ({outcome})")
-        _plot_speed_acceleration(axes[1], record, record.t[idx], "(b) velocity (blue) and acceleration (green) of the autonomous vehicle")
+        axes[0].set_title(
+            f"(a) {record.env_id}: positions at T0..T4 = "
+            + ", ".join(f"{record.t[k]:.1f}" for k in idx)
+            + f" s ({outcome})"
+        )
+        _plot_speed_acceleration(
+            axes[1], record, record.t[idx], "(b) velocity (blue) and acceleration (green) of the autonomous vehicle"
+        )
         ax = axes[2]
         _shade_states(ax, record)
         ax.step(record.t[:-1], record.yaw_rate, where="post", color=EGO_BLUE, lw=1.3, label="yaw rate (executed)")
@@ -652,10 +751,19 @@ def plot_fig7(record: EpisodeRecord, path: Path, sigma: float = FIGURE_SIGMA) ->
         ax.set_title("(c) angular velocity; " + _jump_text(jumps))
         fig.tight_layout()
         _save(fig, path)
-    return {"snapshot_times_s": [round(float(record.t[k]), 2) for k in idx], "continuity_max_jump": _round(jumps),
-            "success": record.success, "collision": record.crashed, "duration_s": round(record.duration, 2),
-"min_bumper_gap_m": round(min_bumper_gap(record), 3), "sigma_m": sigma, "k_sigma": k_sigma,
-            "inflation_m": round(inflate, 3), "states": sorted(set(record.states)), "scenario": record.scenario}
+    return {
+        "snapshot_times_s": [round(float(record.t[k]), 2) for k in idx],
+        "continuity_max_jump": _round(jumps),
+        "success": record.success,
+        "collision": record.crashed,
+        "duration_s": round(record.duration, 2),
+        "min_bumper_gap_m": round(min_bumper_gap(record), 3),
+        "sigma_m": sigma,
+        "k_sigma": k_sigma,
+        "inflation_m": round(inflate, 3),
+        "states": sorted(set(record.states)),
+        "scenario": record.scenario,
+    }
 
 
 def plot_fig8(record: EpisodeRecord, path: Path, sigma: float = FIGURE_SIGMA) -> dict[str, Any]:
@@ -671,24 +779,45 @@ def plot_fig8(record: EpisodeRecord, path: Path, sigma: float = FIGURE_SIGMA) ->
     with plt.rc_context(_RC):
         fig, axes = plt.subplots(2, 1, figsize=(10, 6.6), gridspec_kw={"height_ratios": [1.25, 1]})
         _draw_snapshots(axes[0], record, idx, inflate, lanes=2)
-        axes[0].legend(handles=_legend_handles(inflate, sigma, k_sigma), loc="upper left", ncol=4,
-                       bbox_to_anchor=(0.0, -0.28), framealpha=0.9)
-        outcome = "collision" if record.crashed else ("overtake completed" if record.success else "no collision, time out")
-        axes[0].set_title(f"(a) {record.env_id}: positions at T0..T4 = "
-                          + ", ".join(f"{record.t[k]:.1f}" for k in idx) + f" s ({outcome})")
-        _plot_speed_acceleration(axes[1], record, record.t[idx],
-                                 f"(b) velocity and acceleration: SLOW-DOWN for {slow_time:.1f} s, "
-                                 f"min speed {record.ego[:, 3].min():.2f} m/s (front vehicle {v_front:.1f} m/s)")
+        axes[0].legend(
+            handles=_legend_handles(inflate, sigma, k_sigma),
+            loc="upper left",
+            ncol=4,
+            bbox_to_anchor=(0.0, -0.28),
+            framealpha=0.9,
+        )
+        outcome = (
+            "collision" if record.crashed else ("overtake completed" if record.success else "no collision, time out")
+        )
+        axes[0].set_title(
+            f"(a) {record.env_id}: positions at T0..T4 = "
+            + ", ".join(f"{record.t[k]:.1f}" for k in idx)
+            + f" s ({outcome})"
+        )
+        _plot_speed_acceleration(
+            axes[1],
+            record,
+            record.t[idx],
+            f"(b) velocity and acceleration: SLOW-DOWN for {slow_time:.1f} s, "
+            f"min speed {record.ego[:, 3].min():.2f} m/s (front vehicle {v_front:.1f} m/s)",
+        )
         fig.tight_layout()
         _save(fig, path)
-    return {"snapshot_times_s": [round(float(record.t[k]), 2) for k in idx], "slow_down_s": round(slow_time, 2),
-            "first_slow_down_s": round(slow[0][1], 2) if slow else None,
-            "first_overtake_s": next((round(a, 2) for s, a, _ in state_intervals(record) if s.endswith("OVERTAKE")), None),
-            "min_speed_mps": round(float(record.ego[:, 3].min()), 3), "front_speed_mps": v_front,
-            "success": record.success, "collision": record.crashed, "duration_s": round(record.duration, 2),
-            "min_bumper_gap_m": round(min_bumper_gap(record), 3),
-            "continuity_max_jump": _round(continuity_jumps(record)), "states": sorted(set(record.states)),
-            "scenario": record.scenario}
+    return {
+        "snapshot_times_s": [round(float(record.t[k]), 2) for k in idx],
+        "slow_down_s": round(slow_time, 2),
+        "first_slow_down_s": round(slow[0][1], 2) if slow else None,
+        "first_overtake_s": next((round(a, 2) for s, a, _ in state_intervals(record) if s.endswith("OVERTAKE")), None),
+        "min_speed_mps": round(float(record.ego[:, 3].min()), 3),
+        "front_speed_mps": v_front,
+        "success": record.success,
+        "collision": record.crashed,
+        "duration_s": round(record.duration, 2),
+        "min_bumper_gap_m": round(min_bumper_gap(record), 3),
+        "continuity_max_jump": _round(continuity_jumps(record)),
+        "states": sorted(set(record.states)),
+        "scenario": record.scenario,
+    }
 
 
 def _front_index(record: EpisodeRecord) -> int | None:
@@ -718,46 +847,93 @@ def plot_fig9(comp: ScalingComparison, path: Path, sigma: float = FIGURE_SIGMA) 
     path_xy = _plan_path(comp.plan, x0)
     idx_un = snapshot_indices(un.t, 4)
     idx_sc = snapshot_indices(sc.t, 4, t_end=t_end)
-    xs = np.concatenate([un.ego[idx_un, 0], sc.ego[idx_sc, 0], un.traffic[idx_un, :, 0].ravel(),
-                         sc.traffic[idx_sc, :, 0].ravel()])
+    xs = np.concatenate(
+        [un.ego[idx_un, 0], sc.ego[idx_sc, 0], un.traffic[idx_un, :, 0].ravel(), sc.traffic[idx_sc, :, 0].ravel()]
+    )
     x_range = (float(xs.min()) - 8.0, float(xs.max()) + 8.0)
     with plt.rc_context(_RC):
         fig, axes = plt.subplots(2, 1, figsize=(10, 6.8))
         for ax, run, idx, title in (
-            (axes[0], sc, idx_sc, f"(a) with velocity scaling: s = {comp.s:.3f} (v_target = {comp.s * comp.desired_speed:.2f} m/s): "
-                                   + ("collision" if sc.crashed else f"no collision (min gap {min_bumper_gap(sc):.2f} m in {sc.duration:.1f} s"
-                                      + (", overtake completed)" if sc.success else ")"))),
-            (axes[1], un, idx_un, f"(b) without velocity scaling: s = 1 (v_target = {comp.desired_speed:.1f} m/s): "
-                                   + (f"collision at t = {t_c:.1f} s" if un.crashed else "no collision")),
+            (
+                axes[0],
+                sc,
+                idx_sc,
+                f"(a) with velocity scaling: s = {comp.s:.3f} (v_target = {comp.s * comp.desired_speed:.2f} m/s): "
+                + (
+                    "collision"
+                    if sc.crashed
+                    else f"no collision (min gap {min_bumper_gap(sc):.2f} m in {sc.duration:.1f} s"
+                    + (", overtake completed)" if sc.success else ")")
+                ),
+            ),
+            (
+                axes[1],
+                un,
+                idx_un,
+                f"(b) without velocity scaling: s = 1 (v_target = {comp.desired_speed:.1f} m/s): "
+                + (f"collision at t = {t_c:.1f} s" if un.crashed else "no collision"),
+            ),
         ):
             ax.plot(path_xy[:, 0], path_xy[:, 1], color="0.25", lw=0.9, ls=(0, (4, 3)), zorder=2)
             k_last = int(idx[-1])
             _draw_snapshots(ax, run, idx, inflate, lanes=2, x_range=x_range, path_until=k_last)
-            ax.set_title(title + "\nT0..T3 = " + ", ".join(f"{run.t[k]:.1f}" for k in idx) + " s; the T0 plan "
-                         "driven by the tracker without replanning")
-        extra = [Line2D([], [], color="0.25", lw=0.9, ls=(0, (4, 3)), label=f"planned path (candidate {comp.candidate})")]
+            ax.set_title(
+                title + "\nT0..T3 = " + ", ".join(f"{run.t[k]:.1f}" for k in idx) + " s; the T0 plan "
+                "driven by the tracker without replanning"
+            )
+        extra = [
+            Line2D([], [], color="0.25", lw=0.9, ls=(0, (4, 3)), label=f"planned path (candidate {comp.candidate})")
+        ]
         if un.crashed and un.collided_with is not None:
             e = un.ego[-1, :2]
             o = un.traffic[-1, un.collided_with, :2]
             centre = 0.5 * (e + o)
-            axes[1].add_patch(Ellipse(tuple(centre), width=abs(e[0] - o[0]) + LENGTH + 4.0,
-                                      height=abs(e[1] - o[1]) + WIDTH + 1.5, facecolor="#8ecbff", alpha=0.45,
-                                      edgecolor="#1f77b4", lw=1.5, zorder=5))
+            axes[1].add_patch(
+                Ellipse(
+                    tuple(centre),
+                    width=abs(e[0] - o[0]) + LENGTH + 4.0,
+                    height=abs(e[1] - o[1]) + WIDTH + 1.5,
+                    facecolor="#8ecbff",
+                    alpha=0.45,
+                    edgecolor="#1f77b4",
+                    lw=1.5,
+                    zorder=5,
+                )
+            )
             axes[1].plot(*centre, marker="x", color="#1f77b4", ms=9, mew=2, zorder=6)
             extra.append(Line2D([], [], marker="o", color="#8ecbff", mec="#1f77b4", ls="", ms=10, label="collision"))
-        axes[1].legend(handles=_legend_handles(inflate, sigma, k_sigma, extra), loc="upper left", ncol=3,
-                       bbox_to_anchor=(0.0, -0.3), framealpha=0.9)
+        axes[1].legend(
+            handles=_legend_handles(inflate, sigma, k_sigma, extra),
+            loc="upper left",
+            ncol=3,
+            bbox_to_anchor=(0.0, -0.3),
+            framealpha=0.9,
+        )
         fig.tight_layout()
         _save(fig, path)
     return {
-        "scenario": comp.scenario, "candidate": comp.candidate, "s": round(comp.s, 4),
-        "s_res_second_pass": round(comp.s_pass, 4), "nominal_speed_mps": round(comp.nominal_speed, 3),
-        "desired_speed_mps": comp.desired_speed, "v0_mps": comp.v0,
-        "scaled": {"collision": sc.crashed, "success": sc.success, "duration_s": round(sc.duration, 2), "min_bumper_gap_m": round(min_bumper_gap(sc), 3)},
-        "unscaled": {"collision": un.crashed, "collision_time_s": None if not un.crashed else round(t_c, 2),
-                     "collided_with": None if un.collided_with is None else ("front" if un.collided_with == _front_index(un) else "side"),
-                     "collision_point_m": None if not un.crashed else [round(float(v), 2) for v in un.ego[-1, :2]],
-                     "time_scaling_status": comp.unscaled_status},
+        "scenario": comp.scenario,
+        "candidate": comp.candidate,
+        "s": round(comp.s, 4),
+        "s_res_second_pass": round(comp.s_pass, 4),
+        "nominal_speed_mps": round(comp.nominal_speed, 3),
+        "desired_speed_mps": comp.desired_speed,
+        "v0_mps": comp.v0,
+        "scaled": {
+            "collision": sc.crashed,
+            "success": sc.success,
+            "duration_s": round(sc.duration, 2),
+            "min_bumper_gap_m": round(min_bumper_gap(sc), 3),
+        },
+        "unscaled": {
+            "collision": un.crashed,
+            "collision_time_s": None if not un.crashed else round(t_c, 2),
+            "collided_with": None
+            if un.collided_with is None
+            else ("front" if un.collided_with == _front_index(un) else "side"),
+            "collision_point_m": None if not un.crashed else [round(float(v), 2) for v in un.ego[-1, :2]],
+            "time_scaling_status": comp.unscaled_status,
+        },
     }
 
 
@@ -768,27 +944,42 @@ def plot_fig10(comp: ScalingComparison, path: Path) -> dict[str, Any]:
         fig, ax = plt.subplots(figsize=(8, 4.4))
         ax.plot(comp.unscaled.t, comp.unscaled.v, color="black", lw=1.8, label="unscaled (s = 1), planned")
         ax.plot(comp.scaled.t, comp.scaled.v, color=EGO_BLUE, lw=1.8, label=f"scaled (s = {comp.s:.3f}), planned")
-        ax.plot(comp.unscaled_run.t, comp.unscaled_run.ego[:, 3], color="black", lw=0.8, ls=":", label="unscaled, driven")
+        ax.plot(
+            comp.unscaled_run.t, comp.unscaled_run.ego[:, 3], color="black", lw=0.8, ls=":", label="unscaled, driven"
+        )
         ax.plot(comp.scaled_run.t, comp.scaled_run.ego[:, 3], color=EGO_BLUE, lw=0.8, ls=":", label="scaled, driven")
         for v, c in ((comp.desired_speed, "black"), (comp.s * comp.desired_speed, EGO_BLUE)):
             ax.axhline(v, color=c, lw=0.5, ls="--", alpha=0.6)
         if comp.unscaled_run.crashed:
             t_c = comp.unscaled_run.collision_time
-            ax.plot(t_c, comp.unscaled_run.ego[-1, 3], marker="x", color=SIDE_RED, ms=9, mew=2, ls="",
-                    label=f"collision of the unscaled run (t = {t_c:.1f} s)")
+            ax.plot(
+                t_c,
+                comp.unscaled_run.ego[-1, 3],
+                marker="x",
+                color=SIDE_RED,
+                ms=9,
+                mew=2,
+                ls="",
+                label=f"collision of the unscaled run (t = {t_c:.1f} s)",
+            )
         ax.set_xlabel("time [s]")
         ax.set_ylabel("speed [m/s]")
-        ax.set_title(f"Velocity profiles of candidate {comp.candidate} from the time scaling "
-                     f"(v_target = s x {comp.desired_speed:g} m/s, v0 = {comp.v0:g} m/s)")
+        ax.set_title(
+            f"Velocity profiles of candidate {comp.candidate} from the time scaling "
+            f"(v_target = s x {comp.desired_speed:g} m/s, v0 = {comp.v0:g} m/s)"
+        )
         ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.16), ncol=3, framealpha=0.9)
         ax.grid(alpha=0.3)
         fig.tight_layout()
         _save(fig, path)
-    return {"unscaled_duration_s": round(comp.unscaled.duration, 3), "scaled_duration_s": round(comp.scaled.duration, 3),
-            "unscaled_final_speed_mps": round(float(comp.unscaled.v[-1]), 3),
-            "scaled_final_speed_mps": round(float(comp.scaled.v[-1]), 3),
-            "unscaled_max_speed_mps": round(float(comp.unscaled.v.max()), 3),
-            "scaled_max_speed_mps": round(float(comp.scaled.v.max()), 3)}
+    return {
+        "unscaled_duration_s": round(comp.unscaled.duration, 3),
+        "scaled_duration_s": round(comp.scaled.duration, 3),
+        "unscaled_final_speed_mps": round(float(comp.unscaled.v[-1]), 3),
+        "scaled_final_speed_mps": round(float(comp.scaled.v[-1]), 3),
+        "unscaled_max_speed_mps": round(float(comp.unscaled.v.max()), 3),
+        "scaled_max_speed_mps": round(float(comp.scaled.v.max()), 3),
+    }
 
 
 def candidate_class(comp: ScalingComparison, m: int = DEFAULT_CLASS_SIZE) -> tuple[np.ndarray, str]:
@@ -833,21 +1024,37 @@ def plot_fig1(comp: ScalingComparison, path: Path, selector_note: str, sigma: fl
         _draw_vehicle(ax, run.ego[0, :3], EGO_BLUE, None, 0.0, 1.0)
         for j, color in enumerate(colors):
             row = run.traffic[0, j]
-            _draw_vehicle(ax, np.array([row[0], row[1], 0.0]), color if color == FRONT_GREEN else "#ff9896", None, inflate, -1.0)
+            _draw_vehicle(
+                ax, np.array([row[0], row[1], 0.0]), color if color == FRONT_GREEN else "#ff9896", None, inflate, -1.0
+            )
         handles = [
-            Line2D([], [], color="black", lw=0.8, label=f"heuristic perturbation: all {len(plan.family)} candidates "
-                   f"({len(plan.family) - 1} overtaking + lane keeping)"),
+            Line2D(
+                [],
+                [],
+                color="black",
+                lw=0.8,
+                label=f"heuristic perturbation: all {len(plan.family)} candidates "
+                f"({len(plan.family) - 1} overtaking + lane keeping)",
+            ),
             Line2D([], [], color="#1f77ff", lw=1.2, label=f"{class_label} ({len(members)})"),
             Line2D([], [], color=SIDE_RED, lw=2.4, label=f"selected (candidate {plan.candidate}, s = {comp.s:.3f})"),
             *_legend_handles(inflate, sigma, k_sigma)[:3],
         ]
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -0.25), ncol=2, framealpha=0.9)
-        ax.set_title(f"Candidate overtaking trajectories at T0 (ego x = {x0:g} m, v = {comp.v0:g} m/s)\n{selector_note}")
+        ax.set_title(
+            f"Candidate overtaking trajectories at T0 (ego x = {x0:g} m, v = {comp.v0:g} m/s)\n{selector_note}"
+        )
         fig.tight_layout()
         _save(fig, path)
-    return {"n_candidates": len(plan.family), "class_members": [int(i) for i in members], "class_label": class_label,
-            "selected": int(plan.candidate), "selector": selector_note, "selector_label": comp.selector_label,
-            "searched_count": int(len(plan.searched))}
+    return {
+        "n_candidates": len(plan.family),
+        "class_members": [int(i) for i in members],
+        "class_label": class_label,
+        "selected": int(plan.candidate),
+        "selector": selector_note,
+        "selector_label": comp.selector_label,
+        "searched_count": int(len(plan.searched)),
+    }
 
 
 def _round(d: dict[str, float], digits: int = 4) -> dict[str, float]:
@@ -897,10 +1104,28 @@ def write_video(frames: Sequence[np.ndarray], path: Path, fps: int = 10) -> Path
         raise ValueError("write_video needs at least one frame")
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = imageio.get_writer(
-        str(path), format="FFMPEG", mode="I", fps=fps, codec="libx264", pixelformat="yuv420p",
-        macro_block_size=8, quality=None, output_params=["-crf", "30", "-preset", "medium", "-threads", "1",
-                                                          "-fflags", "+bitexact", "-flags:v", "+bitexact",
-                                                          "-map_metadata", "-1"],
+        str(path),
+        format="FFMPEG",
+        mode="I",
+        fps=fps,
+        codec="libx264",
+        pixelformat="yuv420p",
+        macro_block_size=8,
+        quality=None,
+        output_params=[
+            "-crf",
+            "30",
+            "-preset",
+            "medium",
+            "-threads",
+            "1",
+            "-fflags",
+            "+bitexact",
+            "-flags:v",
+            "+bitexact",
+            "-map_metadata",
+            "-1",
+        ],
     )
     try:
         for frame in frames:
@@ -917,9 +1142,16 @@ def write_video(frames: Sequence[np.ndarray], path: Path, fps: int = 10) -> Path
 FIGURE_NAMES = ("fig7", "fig8", "fig9", "fig10", "fig1")
 
 
-def reproduce(out_dir: Path | str = DEFAULT_OUT, *, figures: Sequence[str] = FIGURE_NAMES, videos: bool = True,
-              video_env_ids: Sequence[str] | None = None, video_max_time: float = VIDEO_MAX_TIME,
-              use_selector: bool = True, write_summary: bool = True) -> dict[str, Any]:
+def reproduce(
+    out_dir: Path | str = DEFAULT_OUT,
+    *,
+    figures: Sequence[str] = FIGURE_NAMES,
+    videos: bool = True,
+    video_env_ids: Sequence[str] | None = None,
+    video_max_time: float = VIDEO_MAX_TIME,
+    use_selector: bool = True,
+    write_summary: bool = True,
+) -> dict[str, Any]:
     """Write the figures (and videos) under ``out_dir``; returns ``{"files": {name: path}, "summary":
     {numbers, as in figures.json}, "data": {"fig7"/"fig8": EpisodeRecord, "comparison":
     ScalingComparison, "video_<id>": EpisodeRecord}}``.
@@ -937,7 +1169,12 @@ def reproduce(out_dir: Path | str = DEFAULT_OUT, *, figures: Sequence[str] = FIG
     factory, selector_note = resolve_planner(use_selector)
     files: dict[str, Path] = {}
     data: dict[str, Any] = {}
-    summary: dict[str, Any] = {"command": COMMAND, "sigma_m": FIGURE_SIGMA, "seed": FIGURE_SEED, "selector": selector_note}
+    summary: dict[str, Any] = {
+        "command": COMMAND,
+        "sigma_m": FIGURE_SIGMA,
+        "seed": FIGURE_SEED,
+        "selector": selector_note,
+    }
     try:
         from overtake_env import __version__
 
@@ -967,18 +1204,25 @@ def reproduce(out_dir: Path | str = DEFAULT_OUT, *, figures: Sequence[str] = FIG
         from overtake_env import ENV_IDS
 
         summary["videos"] = {}
-        for env_id in (video_env_ids or list(ENV_IDS)):
+        for env_id in video_env_ids or list(ENV_IDS):
             if env_id not in ENV_IDS:
                 raise ValueError(f"unknown env id {env_id!r} for a video; expected one of {list(ENV_IDS)}")
-            rec = record_episode(env_id, VIDEO_SCENARIOS.get(env_id), factory=factory, max_time=video_max_time,
-                                 render=True)
+            rec = record_episode(
+                env_id, VIDEO_SCENARIOS.get(env_id), factory=factory, max_time=video_max_time, render=True
+            )
             name = f"video_{env_id}"
             data[name] = rec
             files[name] = write_video(rec.frames, out / f"{name}.mp4")
-            summary["videos"][env_id] = {"file": files[name].name, "frames": len(rec.frames), "fps": 10,
-                                         "success": rec.success, "collision": rec.crashed,
-                                         "duration_s": round(rec.duration, 2), "scenario": rec.scenario,
-                                         "states": [s for s, _, _ in state_intervals(rec)]}
+            summary["videos"][env_id] = {
+                "file": files[name].name,
+                "frames": len(rec.frames),
+                "fps": 10,
+                "success": rec.success,
+                "collision": rec.crashed,
+                "duration_s": round(rec.duration, 2),
+                "scenario": rec.scenario,
+                "states": [s for s, _, _ in state_intervals(rec)],
+            }
     if write_summary:
         files["summary"] = out / "figures.json"
         files["summary"].write_text(json.dumps(_jsonable(summary), indent=2, sort_keys=True) + "\n")
@@ -1004,17 +1248,25 @@ def _jsonable(value: Any) -> Any:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI: ``python -m benchmarks.figures [--out DIR] [--figures fig7 ...] [--no-videos]``."""
-    parser = argparse.ArgumentParser(prog="overtake-bench reproduce",
-                                     description="Reproduce the paper's Fig. 1, 7, 8, 9, 10 and one episode video per env id.")
+    parser = argparse.ArgumentParser(
+        prog="overtake-bench reproduce",
+        description="Reproduce the paper's Fig. 1, 7, 8, 9, 10 and one episode video per env id.",
+    )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default results/figures)")
-    parser.add_argument("--figures", nargs="+", choices=FIGURE_NAMES, default=list(FIGURE_NAMES),
-                        help="subset of figures to draw")
+    parser.add_argument(
+        "--figures", nargs="+", choices=FIGURE_NAMES, default=list(FIGURE_NAMES), help="subset of figures to draw"
+    )
     parser.add_argument("--no-videos", action="store_true", help="skip the episode videos")
     parser.add_argument("--video-max-time", type=float, default=VIDEO_MAX_TIME, help="video length cap [s]")
     parser.add_argument("--no-selector", action="store_true", help="ignore a trained selector model")
     args = parser.parse_args(argv)
-    result = reproduce(args.out, figures=args.figures, videos=not args.no_videos,
-                       video_max_time=args.video_max_time, use_selector=not args.no_selector)
+    result = reproduce(
+        args.out,
+        figures=args.figures,
+        videos=not args.no_videos,
+        video_max_time=args.video_max_time,
+        use_selector=not args.no_selector,
+    )
     for name, path in result["files"].items():
         size = Path(path).stat().st_size
         print(f"{name:>28s}  {path}  ({size / 1024:.1f} KiB)")

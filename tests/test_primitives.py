@@ -179,7 +179,7 @@ def test_per_candidate_u_rows_equal_shared_u() -> None:
     per_row = fam.derivatives(rows, 3)
     for n in (0, 5, 80):
         shared = fam.derivatives(rows[n], 3)
-        for a, b in zip(per_row, shared):
+        for a, b in zip(per_row, shared, strict=True):
             np.testing.assert_allclose(a[n], b[n], rtol=1e-12, atol=1e-9)
 
 

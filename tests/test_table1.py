@@ -10,17 +10,36 @@ from benchmarks import table1
 
 
 def _result(planner, n, mode, episode, cycle, success=True, collision=False, timing=True):
-    return {"episode": episode, "seed": 10_000 + episode, "env_id": "overtake-v0", "planner": planner, "N": n,
-            "search_mode": mode, "timing": timing, "success": success, "collision": collision, "time_s": 10.0,
-            "cycle": [cycle, cycle], "search": [cycle / 2, cycle / 2], "floor": [], "replans": 2,
-            "time_scalings": 8 if mode == "paper" else 2, "widenings": 0, "fallbacks": 0}
+    return {
+        "episode": episode,
+        "seed": 10_000 + episode,
+        "env_id": "overtake-v0",
+        "planner": planner,
+        "N": n,
+        "search_mode": mode,
+        "timing": timing,
+        "success": success,
+        "collision": collision,
+        "time_s": 10.0,
+        "cycle": [cycle, cycle],
+        "search": [cycle / 2, cycle / 2],
+        "floor": [],
+        "replans": 2,
+        "time_scalings": 8 if mode == "paper" else 2,
+        "widenings": 0,
+        "fallbacks": 0,
+    }
 
 
 def test_saved_percentage_is_against_the_svm_planner_of_the_same_search():
     results = []
     for e in range(2):
-        results += [_result("heuristic-81", 81, "paper", e, 0.100), _result("svm", 81, "paper", e, 0.025),
-                    _result("heuristic-81", 81, "default", e, 0.010), _result("svm", 81, "default", e, 0.008)]
+        results += [
+            _result("heuristic-81", 81, "paper", e, 0.100),
+            _result("svm", 81, "paper", e, 0.025),
+            _result("heuristic-81", 81, "default", e, 0.010),
+            _result("svm", 81, "default", e, 0.008),
+        ]
     results.append(_result("heuristic-81", 81, "default", 2, 0.010, success=False, timing=False))
     results.append(_result("svm", 81, "default", 2, 0.008, timing=False))
     rows = {(r["planner"], r["search_mode"]): r for r in table1.summarise(results)}
@@ -29,7 +48,9 @@ def test_saved_percentage_is_against_the_svm_planner_of_the_same_search():
     assert rows[("heuristic-81", "paper")]["paper_saved_pct"] == 71.81
     assert "saved_cycle_pct" not in rows[("svm", "paper")]
     # times from the timing episodes only; outcomes from every episode the row ran
-    assert rows[("heuristic-81", "default")]["timing_episodes"] == 2 and rows[("heuristic-81", "default")]["episodes"] == 3
+    assert (
+        rows[("heuristic-81", "default")]["timing_episodes"] == 2 and rows[("heuristic-81", "default")]["episodes"] == 3
+    )
     assert rows[("heuristic-81", "default")]["success_rate"] == pytest.approx(2 / 3)
     assert rows[("svm", "default")]["same_outcome_as_h81"] == pytest.approx(2 / 3)
     assert rows[("svm", "paper")]["same_outcome_other_search"] == 1.0

@@ -39,15 +39,18 @@ FINE_GRID_TOL = 0.05
 # --------------------------------------------------------------------------------------------
 
 
-def lane_change(length: float, lateral: float, a: float = 0.2, b: float = 0.2) -> tuple[Polynomial, Polynomial]:
-    """C2 S-curve: quintic Bezier (0,0), (aL,0), (2aL,0), (L-2bL,d), (L-bL,d), (L,d) as polynomials in u."""
-    cp = [(0.0, 0.0), (a * length, 0.0), (2 * a * length, 0.0),
-          (length - 2 * b * length, lateral), (length - b * length, lateral), (length, lateral)]
+def quintic_polynomials(cp: list[tuple[float, float]]) -> tuple[Polynomial, Polynomial]:
+    """The quintic Bezier curve of 6 control points as (x(u), y(u)) power-basis polynomials."""
     u, om = Polynomial([0.0, 1.0]), Polynomial([1.0, -1.0])
     basis = [math.comb(5, i) * u**i * om ** (5 - i) for i in range(6)]
-    px = sum((bi * p[0] for bi, p in zip(basis, cp)), Polynomial([0.0]))
-    py = sum((bi * p[1] for bi, p in zip(basis, cp)), Polynomial([0.0]))
-    return px, py
+    return (sum((bi * p[0] for bi, p in zip(basis, cp, strict=True)), Polynomial([0.0])),
+            sum((bi * p[1] for bi, p in zip(basis, cp, strict=True)), Polynomial([0.0])))
+
+
+def lane_change(length: float, lateral: float, a: float = 0.2, b: float = 0.2) -> tuple[Polynomial, Polynomial]:
+    """C2 S-curve: quintic Bezier (0,0), (aL,0), (2aL,0), (L-2bL,d), (L-bL,d), (L,d) as polynomials in u."""
+    return quintic_polynomials([(0.0, 0.0), (a * length, 0.0), (2 * a * length, 0.0),
+                                (length - 2 * b * length, lateral), (length - b * length, lateral), (length, lateral)])
 
 
 def derivs(px: Polynomial, py: Polynomial, u: np.ndarray) -> list[np.ndarray]:
@@ -183,10 +186,10 @@ def test_geometry_helpers_match_finite_differences() -> None:
 
 def test_traversal_time_closed_forms() -> None:
     # Q constant: T = exp(-c). Q linear a + b u (control points a + b i/l): T = e^-a (1 - e^-b)/b.
-    l = 31
-    assert traversal_time(np.full(l + 1, 0.7)) == pytest.approx(math.exp(-0.7), rel=1e-13)
+    degree = 31
+    assert traversal_time(np.full(degree + 1, 0.7)) == pytest.approx(math.exp(-0.7), rel=1e-13)
     a, b = -1.3, 2.1
-    c = a + b * np.arange(l + 1) / l
+    c = a + b * np.arange(degree + 1) / degree
     assert traversal_time(c) == pytest.approx(math.exp(-a) * (1 - math.exp(-b)) / b, rel=1e-12)
     u = np.array([0.1, 0.5, 1.0])
     np.testing.assert_allclose(traversal_time(c, u), math.exp(-a) * (1 - np.exp(-b * u)) / b, rtol=1e-12)
@@ -200,11 +203,7 @@ def test_traversal_time_closed_forms() -> None:
 def mid_manoeuvre_path() -> tuple[Polynomial, Polynomial]:
     """A replan in the middle of a lane change: start on a curve (y'' != 0) with a non-uniform
     parameter speed (|X'|' != 0 at u = 0), so every term of eq. (13) matters."""
-    cp = [(0.0, 0.0), (6.0, 0.15), (16.0, 0.6), (30.0, 2.0), (40.0, 2.4), (52.0, 2.4)]
-    u, om = Polynomial([0.0, 1.0]), Polynomial([1.0, -1.0])
-    basis = [math.comb(5, i) * u**i * om ** (5 - i) for i in range(6)]
-    return (sum((bi * p[0] for bi, p in zip(basis, cp)), Polynomial([0.0])),
-            sum((bi * p[1] for bi, p in zip(basis, cp)), Polynomial([0.0])))
+    return quintic_polynomials([(0.0, 0.0), (6.0, 0.15), (16.0, 0.6), (30.0, 2.0), (40.0, 2.4), (52.0, 2.4)])
 
 
 @pytest.mark.parametrize("shape", ["lane_change", "mid_manoeuvre"])

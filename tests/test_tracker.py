@@ -79,7 +79,7 @@ def closed_loop(
         log[k] = (t, *vehicle.position, vehicle.heading, vehicle.speed, *action)
         vehicle.act({"acceleration": float(action[0]), "steering": float(action[1])})
         vehicle.step(DT)
-    return dict(zip(("t", "x", "y", "heading", "speed", "accel", "steer"), log.T))
+    return dict(zip(("t", "x", "y", "heading", "speed", "accel", "steer"), log.T, strict=True))
 
 
 def distance_to_curve(x: np.ndarray, y: np.ndarray, xd: np.ndarray, yd: np.ndarray) -> np.ndarray:
