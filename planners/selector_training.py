@@ -9,6 +9,11 @@ Train (grid search on the training split, report on the held-out split, ship the
     ./run.sh bench-cli svm-train --data results/svm/dataset.parquet \
         --model planners/data/svm_selector.npz --report results/svm/report.md
 
+Report only, no refit (the saved model beside the trivial baselines, a section of the report)::
+
+    ./run.sh bench-cli svm-train --data results/svm/dataset.parquet \
+        --model planners/data/svm_selector.npz --report results/svm/report.md --evaluate-only
+
 (``python -m planners.selector_training [train]`` is the same; ``python -m benchmarks.svm_dataset``
 still works.) The model is saved as plain arrays (``.npz``, :meth:`planners.selector.SvmPrimitiveSelector.save`).
 
@@ -404,6 +409,21 @@ def baseline_scores(
     return out
 
 
+def majority_label(train: Any, layout: Any) -> int:
+    """The most frequent exhaustive label of the training rows (the majority-class baseline's prediction)."""
+    from planners.selector import optimal_labels
+
+    return int(np.bincount(optimal_labels(*candidate_table(train, layout), layout)).argmax())
+
+
+def split_rows(df: Any) -> tuple[Any, Any]:
+    """(training rows, held-out test rows) of a data set; ``RuntimeError`` if a scenario seed is in both."""
+    train, test = df[df["split"] == "train"], df[df["split"] == "test"]
+    if set(train["seed"]) & set(test["seed"]):
+        raise RuntimeError("train and test splits share scenario seeds")
+    return train, test
+
+
 def evaluate_selector(selector: Any, df: Any, majority: int | None = None) -> dict[str, float]:
     """Test metrics: top-1, top-3, equivalence of the predicted class and of the widened search, widening
     cost (III-B/C), and the trivial baselines (:func:`baseline_scores`; ``majority``: the training
@@ -511,13 +531,11 @@ def train_selector(
     import sklearn
 
     from planners.config import PlannerConfig
-    from planners.selector import ClassLayout, optimal_labels
+    from planners.selector import ClassLayout
 
     df = read_dataset(Path(data))
     n = int(df["n"].iloc[0])
-    train, test = df[df["split"] == "train"], df[df["split"] == "test"]
-    if set(train["seed"]) & set(test["seed"]):
-        raise RuntimeError("train and test splits share scenario seeds")
+    train, test = split_rows(df)
     primitives = PlannerConfig().primitives
     results = []
     for feature_set, m in configs:
@@ -525,8 +543,7 @@ def train_selector(
         t0 = time.perf_counter()
         selector, info = fit_selector(train, layout, feature_set, n, n_jobs=n_jobs)
         fit_s = time.perf_counter() - t0
-        s_train, ok_train = candidate_table(train, layout)
-        majority = int(np.bincount(optimal_labels(s_train, ok_train, layout)).argmax())
+        majority = majority_label(train, layout)
         metrics = evaluate_selector(selector, test, majority)
         train_metrics = evaluate_selector(selector, train, majority)
         x_test = design(test, feature_set, n)
@@ -765,6 +782,99 @@ def _write_report(path: Path, out: dict) -> None:
     path.write_text("\n".join(lines))
 
 
+BASELINES_HEADING = "## Shipped model beside the trivial baselines"
+"""Heading of the report section that ``svm-train --evaluate-only`` writes (and replaces when it is there)."""
+
+
+def evaluate_shipped(data: Path = DEFAULT_DATA, model: Path | None = None) -> dict:
+    """The saved model's metrics (:func:`evaluate_selector`, with the trivial baselines) on the data set's
+    held-out test rows and its training rows, majority label from the training split; nothing is refitted.
+    ``ValueError`` if the model was trained on another data set (its metadata's data hash differs)."""
+    from planners.config import PlannerConfig
+    from planners.selector import DEFAULT_MODEL_PATH, SvmPrimitiveSelector
+
+    model = Path(DEFAULT_MODEL_PATH if model is None else model)
+    df = read_dataset(Path(data))
+    digest = data_hash(df)
+    selector = SvmPrimitiveSelector.load(model, primitives=PlannerConfig().primitives,
+                                         observed_vehicles=int(df["n"].iloc[0]), max_distance=_max_distance())
+    trained_on = selector.metadata.get("data_hash")
+    if trained_on is not None and trained_on != digest:
+        raise ValueError(f"model {model} was trained on data hash {trained_on}, {data} has {digest}: "
+                         "its test split would not be held out")
+    train, test = split_rows(df)
+    majority = majority_label(train, selector.layout)
+    return {
+        "data": str(data),
+        "data_hash": digest,
+        "model": str(model),
+        "feature_set": selector.feature_set,
+        "m": selector.layout.m,
+        "none_label": selector.layout.none_label,
+        "recorded_test_top1": selector.metadata.get("test_scores", {}).get("top1"),
+        "test": evaluate_selector(selector, test, majority),
+        "train": evaluate_selector(selector, train, majority),
+    }
+
+
+def baselines_section(result: dict, command: str) -> str:
+    """Markdown section (:data:`BASELINES_HEADING`): the model's top-1 beside the majority-class and
+    always-lane-keeping predictors on the test and training rows (:func:`evaluate_shipped`)."""
+    recorded = result["recorded_test_top1"]
+    check = "" if recorded is None else (
+        f" The model's test top-1 equals the {recorded:.3f} recorded in its metadata at training."
+        if abs(recorded - result["test"]["top1"]) < 1e-12 else
+        f" WARNING: the model's test top-1 differs from the {recorded:.4f} recorded in its metadata at training.")
+    label = {result["none_label"]: "`none`"}
+    lines = [
+        BASELINES_HEADING,
+        "",
+        f"Command: `{command}` (no refit: the saved model `{result['model']}`, features `{result['feature_set']}`, "
+        f"m = {result['m']}, evaluated with `evaluate_selector` on `{result['data']}`, hash {result['data_hash']}).  ",
+        "top-1: the predicted label equals the exhaustive one; balanced: the mean over the true labels of the "
+        "fraction predicted right; non-trivial: the rows where not every class holds a candidate equivalent to "
+        "the optimum (a `none` row is trivial). Majority class: the training split's most frequent label, "
+        "predicted for every row; lane keeping: `none` predicted for every row." + check,
+        "",
+        "| rows | predictor | top-1 | balanced | top-1 non-trivial |",
+        "|---|---|---|---|---|",
+    ]
+    for split in ("test", "train"):
+        t = result[split]
+        rows = f"{split} ({t['rows']}, {round(t['nontrivial_rows'] * t['rows'])} non-trivial)"
+        majority = label.get(t["majority_label"], f"class {t['majority_label']}")
+        for name, prefix in (("model", ""), (f"majority ({majority})", "majority_"), ("lane keeping", "lane_keeping_")):
+            top1 = t["top1"] if not prefix else t[f"{prefix}top1"]
+            lines.append(f"| {rows} | {name} | {top1:.3f} | {t[f'{prefix}balanced_top1']:.3f} | "
+                         f"{t[f'{prefix}nontrivial_top1']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def replace_section(text: str, section: str) -> str:
+    """``text`` with the markdown section that starts with ``section``'s heading line (up to the next
+    ``## `` heading) replaced by ``section``, or with ``section`` appended when there is none."""
+    heading = section.splitlines()[0]
+    lines = text.splitlines()
+    if heading not in lines:
+        return text.rstrip("\n") + "\n\n" + section
+    start = lines.index(heading)
+    end = next((k for k in range(start + 1, len(lines)) if lines[k].startswith("## ")), len(lines))
+    before = "\n".join(lines[:start]).rstrip("\n")
+    after = "\n".join(lines[end:])
+    return (before + "\n\n" if before else "") + section + ("\n" + after + "\n" if after else "")
+
+
+def write_baselines_report(data: Path, model: Path | None, report: Path, command: str) -> dict:
+    """Evaluate the saved model without refitting (:func:`evaluate_shipped`) and write its baselines
+    section into ``report``, keeping the rest of the report; returns the evaluation."""
+    result = evaluate_shipped(data, model)
+    report = Path(report)
+    text = report.read_text() if report.is_file() else ""
+    report.parent.mkdir(parents=True, exist_ok=True)
+    report.write_text(replace_section(text, baselines_section(result, command)))
+    return result
+
+
 def main_train(argv: Sequence[str] | None = None) -> int:
     """CLI: train, evaluate and ship the selector (``overtake-bench svm-train``)."""
     ap = argparse.ArgumentParser(prog="python -m planners.selector_training train")
@@ -783,10 +893,22 @@ def main_train(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--ship", default=None, help="feature_set:m to ship (default: best cross-validated accuracy)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument(
+        "--evaluate-only",
+        action="store_true",
+        help="refit nothing: evaluate the saved --model (default the shipped one) against the trivial baselines "
+        "and write that section into --report, keeping the rest of it",
+    )
     args = ap.parse_args(argv)
+    command = "python -m planners.selector_training train " + " ".join(sys.argv[2:] if argv is None else argv)
+    if args.evaluate_only:
+        if args.ship is not None or args.configs != ap.get_default("configs"):
+            ap.error("--evaluate-only refits nothing: --configs and --ship do not apply")
+        result = write_baselines_report(args.data, args.model, args.report, command)
+        print(json.dumps(result, indent=2))
+        return 0
     configs = [(c.split(":")[0], int(c.split(":")[1])) for c in args.configs.split(",")]
     ship = None if args.ship is None else (args.ship.split(":")[0], int(args.ship.split(":")[1]))
-    command = "python -m planners.selector_training train " + " ".join(sys.argv[2:] if argv is None else argv)
     out = train_selector(args.data, args.model, args.report, configs, ship, args.jobs, command)
     print(json.dumps(out, indent=2, default=str))
     return 0
