@@ -422,7 +422,7 @@ DELEGATED = {
     "learning-curves": ("benchmarks.learning_curves", "main", "plot the SB3 learning curves"),
     "svm-dataset": ("benchmarks.svm_dataset", "main_generate", "generate the selector's labelled data set"),
     "svm-train": ("benchmarks.svm_dataset", "main_train", "train the SVM-RBF primitive selector"),
-    "planner-speed": ("benchmarks.planner_speed", "main", "planner component timings"),
+    "planner-speed": ("benchmarks.planner_speed", "main", "replan cycle and stages vs Frenet, toppra"),
     "env-speed": ("benchmarks.env_speed", "main", "env steps/s against highway-fast-v0"),
 }
 """Subcommands that hand their arguments to another module's ``main`` (``overtake-bench NAME --help``)."""
