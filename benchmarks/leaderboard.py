@@ -363,10 +363,25 @@ def ranking(agg: dict[tuple, dict[str, Estimate]]) -> list[tuple[str, str]]:
     return [k for env in envs for k in sorted((k for k in agg if k[1] == env), key=lambda k: (-score(k), k[0]))]
 
 
-def _overall_table(rows: Sequence[dict[str, Any]], confidence: float) -> list[str]:
-    """Policies ranked by their mean score pooled over every env they ran (same seeds per env)."""
-    pooled = aggregate([dict(r, env_id="all envs") for r in rows], confidence)
-    return _table(pooled, SCORE_COLUMNS, ranking(pooled))
+def pooled_over_envs(rows: Sequence[dict[str, Any]], confidence: float = 0.95) -> dict[tuple, dict[str, Estimate]]:
+    """:func:`aggregate` of every policy's episodes pooled over the envs it ran (env key ``"all envs"``)."""
+    return aggregate([dict(r, env_id="all envs") for r in rows], confidence)
+
+
+BY_ENV_METRICS = (("score", 3), ("success", 2), ("at_fault_collision", 2))
+"""The cells of the policy x env summary: mean score / success rate / at-fault collision rate."""
+
+
+def by_env_table(agg: dict[tuple, dict[str, Estimate]], policies: Sequence[str]) -> list[str]:
+    """A compact Markdown summary, one row per policy (in ``policies`` order) and one column per env:
+    ``score / success / at-fault`` point estimates (- where the policy did not run)."""
+    envs = list(dict.fromkeys(k[1] for k in agg))
+    lines = ["| policy | " + " | ".join(f"`{e}`" for e in envs) + " |", "|" + "---|" * (len(envs) + 1)]
+    for policy in policies:
+        cells = [" / ".join(f"{agg[(policy, e)][m].value:.{d}f}" for m, d in BY_ENV_METRICS)
+                 if (policy, e) in agg else "-" for e in envs]
+        lines.append(f"| {policy} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _seeds_text(rows: Sequence[dict[str, Any]]) -> str:
@@ -438,6 +453,8 @@ def markdown_report(rows: Sequence[dict[str, Any]], command: str, skipped: dict[
     of ``rows``, computed when not given)."""
     agg = aggregate(rows, confidence) if agg is None else agg
     order = ranking(agg)
+    pooled = pooled_over_envs(rows, confidence)
+    pooled_order = ranking(pooled)  # policies by their mean score over every env they ran (same seeds per env)
     if version is None:
         import overtake_env
 
@@ -457,7 +474,11 @@ def markdown_report(rows: Sequence[dict[str, Any]], command: str, skipped: dict[
         "",
         "## Ranking (all envs pooled)",
         "",
-        *_overall_table(rows, confidence),
+        *_table(pooled, SCORE_COLUMNS, pooled_order),
+        "",
+        "## Score / success / at-fault collision by env",
+        "",
+        *by_env_table(agg, [policy for policy, _ in pooled_order]),
         "",
         "## Results per env (ranked by score)",
         "",

@@ -121,6 +121,21 @@ def test_aggregate_synthetic_rows() -> None:
     assert "## Zero-shot rows" not in text
 
 
+def test_by_env_summary_cells_and_policy_order() -> None:
+    # a: 3 of 4 successes on e1 (score 0.9 each), no run on e2; b: 1 of 2 on both envs.
+    rows = [_synthetic_row("a", "e1", i, success=i < 3, collision=i == 3, t=5.0) for i in range(4)]
+    rows += [_synthetic_row("b", env, i, success=i == 0, collision=i == 1, t=5.0)
+             for env in ("e1", "e2") for i in range(2)]
+    agg = L.aggregate(rows)
+    lines = L.by_env_table(agg, ["b", "a"])
+    assert lines[0] == "| policy | `e1` | `e2` |"
+    assert lines[2] == "| b | 0.450 / 0.50 / 0.50 | 0.450 / 0.50 / 0.50 |"
+    assert lines[3] == "| a | 0.675 / 0.75 / 0.25 | - |"
+    text = L.markdown_report(rows, "cmd", version="0", date="d")
+    summary = text.split("## Score / success / at-fault collision by env")[1]
+    assert summary.index("| a |") < summary.index("| b |")  # ranked by the pooled mean score
+
+
 def test_markdown_names_the_zero_shot_rows() -> None:
     rows = [_synthetic_row("ppo", env, i, success=True, collision=False, t=5.0)
             for env in ("overtake-v0", "overtake-reactive-v0") for i in range(2)]
