@@ -320,7 +320,7 @@ def write_outputs(rows: list[dict[str, Any]], results: list[dict[str, Any]], agr
         "",
         f"Command: `{command}` (overtake-env {_version()}, {seconds:.0f} s wall). Held-out episodes: seeds "
         f"{min(r['seed'] for r in results)}..{max(r['seed'] for r in results)} (the test split unless the command "
-        "says --split tuning), variants cycled over {', '.join(ENV_IDS)}; every planner runs every episode of its "
+        f"says --split tuning), variants cycled over {', '.join(ENV_IDS)}; every planner runs every episode of its "
         f"set in one process (rotated order). Times: the first {timing_episodes} episodes; outcomes: all "
         f"{episodes} for heuristic-81 and SVM.",
         "",

@@ -67,6 +67,7 @@ def test_writes_the_tables(tmp_path):
     table1.write_outputs(rows, results, None, tmp_path, "python -m benchmarks.table1 --episodes 2", 1.0, 2, 2)
     md = (tmp_path / "table1.md").read_text()
     assert "## Paper search" in md and "| heuristic-81 | 81 | 4 | 100.00 |" in md and "80.0" in md
+    assert "{" not in md and "cycled over overtake-v0, overtake-slowdown-v0," in md  # template fields filled in
     assert (tmp_path / "table1.csv").read_text().count("\n") == 2 + len(rows)
 
 
