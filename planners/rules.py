@@ -11,20 +11,17 @@ to each rule are in ``docs/planner-case-histories.md``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from planners.config import PlannerConfig
+from planners.evaluation import CandidateEvaluation
 from planners.fallback import gap_follow_speed
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH
 from planners.primitives import CandidateSet, prompt_lane_keeping
 from planners.scene import Scene
 from planners.screening import candidate_scales
 from planners.trajectory import EgoState
-
-if TYPE_CHECKING:  # the search module calls the rules; the rules only read its result type
-    from planners.search import CandidateEvaluation
 
 __all__ = [
     "creep_start",

@@ -26,20 +26,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from planners.behaviour import Assessment
 from planners.config import PlannerConfig
+from planners.evaluation import CandidateEvaluation, Profile
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH
 from planners.primitives import OVERTAKE, CandidateSet, candidate_family
 from planners.rules import platoon_end, side_switch
 from planners.scene import Scene
 from planners.screening import candidate_scales, overtake_admissible
 from planners.selector import search_tiers
-from planners.timing import CandidateTiming, Profile
+from planners.timing import CandidateTiming
 from planners.trajectory import EgoState
 from planners.velocity_obstacle import preference_order, select_candidate
 
@@ -52,27 +53,6 @@ __all__ = [
     "overtaken_vehicle",
     "pass_length",
 ]
-
-
-@dataclass(frozen=True)
-class CandidateEvaluation:
-    """The modular control's view of one observation (sections III-A to III-D)."""
-
-    family: CandidateSet  # lane keeping at index 0, then the N overtaking candidates
-    searched: np.ndarray  # family indices that went through the velocity obstacle
-    s_res: np.ndarray  # (len(family),) resultant scale, NaN where not searched / not admissible
-    nominal_speed: float  # [m/s] speed of the nominal timing the s_res refer to
-    best_overtake: int | None  # family index of the optimal feasible overtaking candidate
-    front: int | None  # index (among present traffic) of the vehicle to overtake
-    assessment: Any  # planners.behaviour.Assessment
-    pass_lane: int = 0  # lane index the overtaking candidates pass in
-    time_feasible: np.ndarray | None = None  # (len(family),) int8: 1/0 time scaling feasible or not, -1 not time-scaled
-    profiles: dict[int, Profile] = field(default_factory=dict)  # feasible ones: (plan, creep)
-
-    @property
-    def feasible(self) -> bool:
-        """A collision-free overtaking candidate exists (the Behaviour Specialist's flag)."""
-        return self.best_overtake is not None
 
 
 @dataclass

@@ -11,18 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 from planners.config import PlannerConfig
+from planners.evaluation import Profile
 from planners.fallback import braking_trajectory
 from planners.primitives import CandidateSet
 from planners.rules import creep_start
 from planners.scene import Scene
 from planners.time_scaling import TimeScaler
-from planners.trajectory import TimedTrajectory
 from planners.verification import PLAN_CHECK_SHRINK, trajectory_collides
 
 __all__ = ["CandidateTiming", "Profile"]
 
-Profile = tuple[TimedTrajectory, bool]
-"""A verified plan and whether it is the creep start-up profile."""
 
 
 class CandidateTiming:

@@ -301,7 +301,8 @@ PACKAGES = ("overtake_env", "planners", "benchmarks")
 
 
 def _module_imports() -> dict[str, set[str]]:
-    """Module -> the distribution modules it imports at import time (module level, not inside functions)."""
+    """Module -> the distribution modules it imports at module level (``TYPE_CHECKING`` blocks included: a type-only
+    import is still a dependency between the two modules), not inside functions."""
     files = {}
     for pkg in PACKAGES:
         for path in (REPO / pkg).rglob("*.py"):
@@ -316,8 +317,6 @@ def _module_imports() -> dict[str, set[str]]:
         while todo:
             node = todo.pop()
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
-                continue
-            if isinstance(node, ast.If) and getattr(node.test, "id", "") == "TYPE_CHECKING":
                 continue
             if isinstance(node, ast.Import):
                 found.update(a.name for a in node.names)
