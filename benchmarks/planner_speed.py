@@ -232,6 +232,8 @@ class TimeScalingProblem:
     traversal_time: float
     status: str = ""
     iterations: int = 0
+    start_jerk: float | None = None  # the start jerk of the stitched start (None: free)
+    capped: bool = False  # stopped by the SCP's iteration cap or ADMM budget (TimeScalingResult.capped)
 
     @property
     def v_cap(self) -> float:
@@ -265,7 +267,9 @@ class _Recorder:
             float(bound["a0"]), float(bound["v_target"]), limits, scaler.config, cpu_s,
             bool(result is not None and result.success),
             math.nan if result is None else float(result.traversal_time),
-            "" if result is None else str(result.status), 0 if result is None else int(result.iterations)))
+            "" if result is None else str(result.status), 0 if result is None else int(result.iterations),
+            None if bound.get("start_jerk") is None else float(bound["start_jerk"]),
+            bool(getattr(result, "capped", False))))
         self.candidate = None
 
 
@@ -384,6 +388,90 @@ def _gap_pct(gaps: Sequence[float]) -> dict[str, float]:
     return {**stats, "toppra_infeasible": int(g.size - ok.size)}
 
 
+def load_baseline(path: Path) -> Any:
+    """A time-scaling module loaded from ``path`` (e.g. ``git show REV:planners/time_scaling.py >
+    FILE``), re-solving the recorded problems side by side with the current one."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_baseline_time_scaling", path)
+    if spec is None or spec.loader is None:
+        raise ValueError(f"cannot load a module from {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def _baseline_scaler(module: Any, config: Any, limits: Any) -> Any:
+    """``module``'s TimeScaler with the fields of ``config`` and ``limits`` that its classes have."""
+    import dataclasses
+
+    def convert(cls: Any, value: Any) -> Any:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in dataclasses.asdict(value).items() if k in names})
+
+    return module.TimeScaler(convert(module.TimeScalingConfig, config), convert(module.TimeScalingLimits, limits))
+
+
+def _solve_kwargs(p: TimeScalingProblem, a0: float) -> dict[str, Any]:
+    kwargs = {"v0": p.v0, "a0": a0, "v_target": p.v_target, "limits": p.limits}
+    if p.start_jerk is not None:
+        kwargs["start_jerk"] = p.start_jerk
+    return kwargs
+
+
+def compare_baseline(problems: Sequence[TimeScalingProblem], baseline: Any, count: int = 100,
+                     repeats: int = 3) -> dict[str, Any]:
+    """The current SCP against ``baseline`` (:func:`load_baseline`) on up to ``count`` recorded
+    problems that reached a QP (spread evenly), solved alternately ``repeats`` times each
+    (per-problem median CPU): CPU median/p99/mean of both and their ratios, the traversal-time
+    difference where both are feasible, and the outcomes."""
+    from collections import Counter
+
+    from planners.time_scaling import TimeScaler
+
+    solved = [p for p in problems if p.iterations > 0]
+    out: dict[str, Any] = {"recorded": len(problems), "with_qps": len(solved)}
+    if not solved:
+        return {**out, "compared": 0}
+    picked = [solved[i] for i in np.unique(np.linspace(0, len(solved) - 1, count).round().astype(int))]
+    scalers: dict[tuple, tuple[Any, Any]] = {}
+    cpu: dict[str, list[float]] = {"current": [], "baseline": []}
+    times: dict[str, list[float]] = {"current": [], "baseline": []}
+    feasible: dict[str, list[bool]] = {"current": [], "baseline": []}
+    statuses: dict[str, Counter] = {"current": Counter(), "baseline": Counter()}
+    for p in picked:
+        key = (id(p.config), p.limits)
+        if key not in scalers:
+            scalers[key] = (TimeScaler(p.config, p.limits), _baseline_scaler(baseline, p.config, p.limits))
+        current, base = scalers[key]
+        runs: dict[str, list[float]] = {"current": [], "baseline": []}
+        cur_solve = functools.partial(current.solve, p.path, **_solve_kwargs(p, p.a0))
+        base_solve = functools.partial(base.solve, p.path, **{**_solve_kwargs(p, p.a0), "limits": base.limits})
+        for _ in range(repeats):
+            res, dt = _cpu(cur_solve)
+            runs["current"].append(dt)
+            bres, dt = _cpu(base_solve)
+            runs["baseline"].append(dt)
+        for name, r in (("current", res), ("baseline", bres)):
+            cpu[name].append(float(np.median(runs[name])))
+            times[name].append(float(r.traversal_time))
+            feasible[name].append(bool(r.success or r.feasible))
+            statuses[name][str(r.status)] += 1
+    both = np.array(feasible["current"]) & np.array(feasible["baseline"])
+    rel = np.array(times["current"])[both] / np.array(times["baseline"])[both] - 1.0
+    cur, base_cpu = summary(cpu["current"]), summary(cpu["baseline"])
+    return {**out, "compared": len(picked), "current_cpu": cur, "baseline_cpu": base_cpu,
+            "median_ratio": _ratio(cur["median_ms"], base_cpu["median_ms"]),
+            "p99_ratio": _ratio(cur["p99_ms"], base_cpu["p99_ms"]),
+            "mean_ratio": _ratio(cur["mean_ms"], base_cpu["mean_ms"]),
+            "feasible": {k: int(sum(v)) for k, v in feasible.items()},
+            "status": {k: dict(v) for k, v in statuses.items()},
+            "traversal_rel_diff": {"both_feasible": int(both.sum()),
+                                   **({k: float(f(rel)) for k, f in (("median", np.median), ("min", np.min),
+                                                                     ("max", np.max))} if rel.size else {})}}
+
+
 def compare_with_toppra(problems: Sequence[TimeScalingProblem], count: int = 30, repeats: int = 3) -> dict[str, Any]:
     """SCP solve vs toppra on up to ``count`` comparable recorded problems (from a candidate's
     timing, solved successfully, v0 within the speed bound: the SCP's objective is then the
@@ -403,7 +491,7 @@ def compare_with_toppra(problems: Sequence[TimeScalingProblem], count: int = 30,
     gaps: dict[str, list[float]] = {"fine": [], "same_grid": [], "a0_zero": []}
     for p in picked:
         def scp(a0: float, p: TimeScalingProblem = p) -> Any:
-            return scaler.solve(p.path, v0=p.v0, a0=a0, v_target=p.v_target, limits=p.limits)
+            return scaler.solve(p.path, **_solve_kwargs(p, a0))
 
         coarse = _toppra_solver(p, p.config.n_points - 1)
         coarse()  # fills the path cache
@@ -493,10 +581,38 @@ def _stage_rows(per_replan: list[dict[str, float]], replan_cpu: Sequence[float],
     return rows
 
 
+def parse_overrides(text: str) -> dict[str, Any]:
+    """``"a=1,b=2.5,c=True,d=None"`` as a dict of Python literals (the fields of a config override)."""
+    import ast
+
+    out: dict[str, Any] = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"override {item!r} is not NAME=VALUE")
+        out[name.strip()] = ast.literal_eval(value.strip())
+    return out
+
+
+def apply_overrides(policy: Any, overrides: dict[str, dict[str, Any]] | None) -> None:
+    """Replace fields of the planner config's ``limits`` and ``time_scaling`` (``overrides``:
+    section -> fields) and rebuild its episode state (the time scaler) with them."""
+    import dataclasses
+
+    if not overrides or not any(overrides.values()):
+        return
+    cfg = policy.config
+    policy.config = dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section), **fields)
+                                                for section, fields in overrides.items() if fields})
+    policy.reset()
+
+
 def _episode_pair(env_id: str, seeds: Sequence[int], max_steps: int | None, recorder: _Recorder,
-                  profiler: cProfile.Profile | None) -> dict[str, Any]:
+                  profiler: cProfile.Profile | None,
+                  overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Both passes of the paper planner, Frenet and (optionally) the profiled pass on ``env_id``'s episodes."""
     env, paper = _make(PAPER, env_id)
+    apply_overrides(paper, overrides)
     fenv, frenet = _make(FRENET, env_id)
     clock = StageClock()
     clean: dict[str, list] = defaultdict(list)
@@ -588,7 +704,9 @@ def _git_commit() -> str:
 
 def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: str | None = None,
                   max_steps: int | None = None, toppra_paths: int = 30, repeats: int = 3,
-                  profile_top: int | None = None, profile_out: Path | None = None) -> dict[str, Any]:
+                  profile_top: int | None = None, profile_out: Path | None = None,
+                  overrides: dict[str, dict[str, Any]] | None = None, baseline: Path | None = None,
+                  baseline_paths: int = 100) -> dict[str, Any]:
     """Everything of the module docstring on ``episodes`` evaluation seeds of each env; a JSON-ready dict."""
     from benchmarks.runner import DEFAULT_SPLIT, evaluation_seeds
 
@@ -598,8 +716,10 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
     started = datetime.datetime.now(datetime.timezone.utc)
     recorder = _Recorder()
     profiler = cProfile.Profile() if profile_top is not None else None
-    per_env = {env_id: _episode_pair(env_id, seeds, max_steps, recorder, profiler) for env_id in env_ids}
+    per_env = {env_id: _episode_pair(env_id, seeds, max_steps, recorder, profiler, overrides) for env_id in env_ids}
     toppra = compare_with_toppra(recorder.problems, toppra_paths, repeats)
+    base = None if baseline is None else compare_baseline(recorder.problems, load_baseline(baseline),
+                                                          baseline_paths, repeats)
     pooled = {k: [x for r in per_env.values() for x in r[k]] for k in
               ("replan_cpu", "step_cpu", "frenet_cpu", "stage_steps", "stage_cpu")}
     calls: dict[str, int] = defaultdict(int)
@@ -621,7 +741,7 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
             "finished_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             "cpus": os.cpu_count(), "load_avg_start": list(load_start), "load_avg_end": list(os.getloadavg()),
             "commit": _git_commit(), "envs": list(env_ids), "split": split, "seeds": seeds, "max_steps": max_steps,
-            "clock": "time.process_time (process CPU time)",
+            "clock": "time.process_time (process CPU time)", "overrides": overrides or {},
             "missing_stage_functions": sorted({m for r in per_env.values() for m in r["missing_stage_functions"]}),
         },
         "envs": envs,
@@ -634,6 +754,8 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
         "time_scaling_in_loop": _in_loop_solves(recorder),
         "toppra": toppra,
     }
+    if base is not None:
+        result["baseline"] = {"file": str(baseline), **base}
     if profiler is not None:
         if profile_out is not None:
             profiler.dump_stats(str(profile_out))
@@ -650,6 +772,8 @@ def _in_loop_solves(recorder: _Recorder) -> dict[str, Any]:
     statuses = sorted({p.status for p in problems})
     qps = [p.iterations for p in problems if p.iterations > 0]
     return {**summary([p.cpu_s for p in problems]), "succeeded": sum(p.success for p in problems),
+            "capped": sum(p.capped for p in problems),
+            "with_start_jerk": sum(p.start_jerk is not None for p in problems),
             "by_status": {s: summary([p.cpu_s for p in problems if p.status == s]) for s in statuses},
             "qps_per_solve_median": float(np.median(qps)) if qps else math.nan,
             "qps_per_solve_max": max(qps, default=0),
@@ -679,6 +803,7 @@ def format_report(result: dict[str, Any]) -> str:
     out = [f"planner_speed {m['started_utc']} commit {m['commit']}: {len(m['envs'])} env(s) x {len(m['seeds'])} "
            f"episode(s), split {m['split']} seeds {m['seeds'][0]}..{m['seeds'][-1]}"
            + (f", at most {m['max_steps']} steps" if m["max_steps"] else ""),
+           *([f"planner config overrides: {m['overrides']}"] if m.get("overrides") else []),
            f"machine: {m['cpus']} CPUs, load average (1/5/15 min) "
            f"{' '.join(_fmt(x) for x in m['load_avg_start'])} at start, "
            f"{' '.join(_fmt(x) for x in m['load_avg_end'])} at end; times are process CPU ms", ""]
@@ -705,11 +830,14 @@ def format_report(result: dict[str, Any]) -> str:
                           for s, r in loop["by_status"].items())
     out.append(f"SCP solves in closed loop: {loop['n']}, CPU median {_fmt(loop['median_ms'])} ms, p99 "
                f"{_fmt(loop['p99_ms'])} ms; by status [ms]: {by_status}; QPs per solve median "
-               f"{_fmt(loop['qps_per_solve_median'], 0)}, max {loop['qps_per_solve_max']}")
+               f"{_fmt(loop['qps_per_solve_median'], 0)}, max {loop['qps_per_solve_max']}; stopped by a cap "
+               f"(TimeScalingResult.capped): {loop['capped']}; with a start jerk: {loop['with_start_jerk']}")
     admm = loop["admm_iterations"]
     out.append(f"OSQP: {admm['qps']} QPs, ADMM iterations per QP median {_fmt(admm['median'], 0)}, p90 "
                f"{_fmt(admm['p90'], 0)}, max {_fmt(admm['max'], 0)}; statuses {loop['qp_status']}")
     out.append(_toppra_lines(result["toppra"]))
+    if "baseline" in result:
+        out.append(_baseline_lines(result["baseline"]))
     if "profile" in result:
         out += ["", _profile_lines(result["profile"])]
     a, t = result["all"], result["toppra"]
@@ -741,6 +869,21 @@ def _toppra_lines(t: dict[str, Any]) -> str:
             f"{_fmt(t['traversal_gap_same_grid_pct']['median'])} %; median |a0| "
             f"{_fmt(t['start_acceleration_abs_median'])} m/s^2 (the SCP imposes a(0) = a0, toppra cannot): "
             f"SCP with a0 = 0 median {_fmt(z['median'])} %, range {_fmt(z['min'])}..{_fmt(z['max'])} %")
+
+
+def _baseline_lines(b: dict[str, Any]) -> str:
+    head = f"SCP vs baseline {b['file']}: {b['compared']} of {b['with_qps']} recorded solves with QPs"
+    if not b["compared"]:
+        return head
+    c, o, d = b["current_cpu"], b["baseline_cpu"], b["traversal_rel_diff"]
+    return (f"{head}, solved alternately\n  CPU median/p99/mean: current {_fmt(c['median_ms'])}/{_fmt(c['p99_ms'])}/"
+            f"{_fmt(c['mean_ms'])} ms, baseline {_fmt(o['median_ms'])}/{_fmt(o['p99_ms'])}/{_fmt(o['mean_ms'])} ms "
+            f"-> ratio {_fmt(b['median_ratio'])}x (median), {_fmt(b['p99_ratio'])}x (p99), "
+            f"{_fmt(b['mean_ratio'])}x (mean)\n  feasible: current {b['feasible']['current']}, baseline "
+            f"{b['feasible']['baseline']}; traversal time current / baseline - 1 where both are feasible "
+            f"({d['both_feasible']}): median {_fmt(d.get('median', math.nan), 5)}, range "
+            f"{_fmt(d.get('min', math.nan), 4)}..{_fmt(d.get('max', math.nan), 4)}\n"
+            f"  status: current {b['status']['current']}, baseline {b['status']['baseline']}")
 
 
 def _profile_lines(p: dict[str, Any]) -> str:
@@ -786,6 +929,15 @@ def main(argv: list[str] | None = None) -> None:
                         help="also profile the paper planner's predict with cProfile (an extra pass) into OUT")
     parser.add_argument("--profile-top", type=int, default=25, help="functions listed from the profile (default 25)")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the result as JSON")
+    parser.add_argument("--limits", default="", metavar="F=V,...",
+                        help="override fields of the planner's TimeScalingLimits, e.g. ax_max=2.4,jerk_max=3.5")
+    parser.add_argument("--time-scaling", default="", metavar="F=V,...",
+                        help="override fields of the planner's TimeScalingConfig, e.g. project_start_state=True")
+    parser.add_argument("--baseline", type=Path, default=None, metavar="FILE",
+                        help="a time_scaling.py to compare with on the recorded problems, side by side "
+                             "(e.g. from `git show REV:planners/time_scaling.py`)")
+    parser.add_argument("--baseline-paths", type=int, default=100,
+                        help="recorded problems re-solved against --baseline (default 100)")
     args = parser.parse_args(argv)
     envs = [e for e in args.envs.split(",") if e]
     unknown = [e for e in envs if e not in overtake_env.ENV_IDS]
@@ -797,8 +949,13 @@ def main(argv: list[str] | None = None) -> None:
     if args.max_steps is not None and args.max_steps < 1:
         parser.error("--max-steps must be >= 1")
     try:
+        overrides = {"limits": parse_overrides(args.limits), "time_scaling": parse_overrides(args.time_scaling)}
+    except (ValueError, SyntaxError) as exc:
+        parser.error(f"--limits/--time-scaling: {exc}")
+    try:
         result = run_benchmark(envs, args.episodes, args.seed, args.split, args.max_steps, args.toppra_paths,
-                               args.repeats, args.profile_top if args.profile else None, args.profile)
+                               args.repeats, args.profile_top if args.profile else None, args.profile,
+                               overrides, args.baseline, args.baseline_paths)
     except ValueError as exc:  # e.g. seed + episodes beyond the split
         parser.error(str(exc))
     print(format_report(result))

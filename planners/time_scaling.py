@@ -43,7 +43,10 @@ Stopping: converged when a QP solved to OSQP tolerance gives an accepted step wi
 |dQ(u_j)| <= step_tolerance`` and ``|d phi| <= objective_tolerance * (phi + 1e-6)``, or predicts
 no decrease; infeasible when the violation stops decreasing (two accepted steps with less than
 5% decrease while above ``feasibility_tolerance``); otherwise after ``max_iterations`` (default
-15) QPs. ``success`` means converged with a grid violation of eqs. (12), (14), (15) of at most
+15) QPs or once the solve's QPs have used ``admm_budget`` ADMM iterations in all (default 1000,
+status ``capped``): an anytime bound that returns the last iterate, or the last feasible one if
+the last is not (:attr:`TimeScalingResult.capped`). ``success`` means converged with a grid
+violation of eqs. (12), (14), (15) of at most
 ``feasibility_tolerance`` (relative). A numerically infeasible problem never raises: it returns
 ``success=False`` with a ``status`` and a ``reason`` (the planner then falls back to SLOW-DOWN).
 Initial guess: the constant-speed ``v0`` profile, least-squares fitted under eq. (13).
@@ -79,9 +82,16 @@ bit for bit):
 QP. One OSQP instance per :class:`TimeScaler` and problem layout (the ``(l, k)`` shape; the
 extensions add rows, see :class:`TimeScaler`). ``P`` and ``A`` are
 ``scipy.sparse.csc_matrix`` built once with a fixed sparsity pattern (explicit zeros kept);
-every iteration writes only the changing entries of their data arrays and the bounds, calls
-``update()`` and warm-starts the duals from the previous QP. The QP is written in the step from
-the current point, so OSQP's relative tolerance refers to O(step) values; its variables are the
+an iteration at a new point writes only the changing entries of their data arrays and the
+bounds and calls ``update()``; a QP at the same point (a shrunk trust region after a rejected
+step, the jerk rows' second-order correction) changes vectors only, so OSQP keeps its KKT
+factorisation. The QP is written in the step from the current point, so OSQP's relative
+tolerance refers to O(step) values, and each QP is warm-started, primal and dual: with the part
+of the last QP's step not yet taken (``(1 - t) x`` after a step accepted at line-search length
+``t``, so zero after a full step; the whole last step at the same point) and its multipliers.
+Most QPs here are not solved to tolerance within a few hundred ADMM iterations (their
+conditioning comes from the degree-31 polynomial's derivatives); the warm start lets
+consecutive truncated QPs continue where the last one stopped. Its variables are the
 ``l`` Legendre coefficients of ``Q'``, the ``2k`` lifted grid values ``Q(u_j)``, ``Q'(u_j)``
 and ``sigma``.
 
@@ -201,7 +211,14 @@ class TimeScalingConfig:
       final / first QPs (inexact SCP: tightened 10x at a time before convergence is claimed),
       in (0, 1e-2], ``osqp_eps <= osqp_eps_initial``.
     - ``osqp_max_iter``: ADMM iteration cap per QP, integer in [10, 100000] (a truncated QP still
-      gives a step for the line search but cannot certify convergence).
+      gives a step for the line search but cannot certify convergence). 100: with the primal and
+      dual warm start the SCP reaches the same profiles as with 400 (traversal time within 1e-3
+      on the converged problems of tests/data/time_scaling_reference.npz) at a quarter of the
+      ADMM iterations (docs/speed.md).
+    - ``admm_budget``: anytime bound, ADMM iterations of all QPs of one solve, integer in
+      [1, 1e7]; the SCP stops before a QP once it is spent (status ``capped``) and returns the
+      last feasible iterate. Deterministic (unlike a time limit), so a plan depends only on its
+      inputs.
     - ``osqp_polish``: OSQP solution polishing (off by default: measured slower, no gain here).
     - ``osqp_rho``: fixed ADMM step size, in (0, 1e6]. Adaptive rho is off: each adaptation is a
       KKT refactorisation (~0.3 ms here), and OSQP would carry the adapted rho into the next
@@ -227,11 +244,12 @@ class TimeScalingConfig:
     terminal_acceleration_zero: bool = False
     osqp_eps: float = 1e-3
     osqp_eps_initial: float = 1e-3
-    osqp_max_iter: int = 400
+    osqp_max_iter: int = 100
     osqp_polish: bool = False
     osqp_rho: float = 3.0
     proximal_weight: float = 0.0
     project_start_state: bool = False
+    admm_budget: int = 1000
 
     def __post_init__(self) -> None:
         name = "TimeScalingConfig"
@@ -239,6 +257,7 @@ class TimeScalingConfig:
         _check_integer(name, "n_points", self.n_points, self.degree + 1, 1000)
         _check_integer(name, "max_iterations", self.max_iterations, 1, 200)
         _check_integer(name, "osqp_max_iter", self.osqp_max_iter, 10, 100000)
+        _check_integer(name, "admm_budget", self.admm_budget, 1, 10**7)
         for field_name, lo, hi, lo_open, hi_open in (
             ("step_tolerance", 0.0, 1.0, True, False),
             ("objective_tolerance", 0.0, 1.0, True, False),
@@ -383,7 +402,8 @@ def _check_scalar(name: str, value: object, positive: bool = False) -> float:
 class TimeScalingResult:
     """Outcome of one SCP solve of eqs. (8)-(15).
 
-    ``status``: ``converged``; ``max_iterations`` (cap reached on a feasible profile);
+    ``status``: ``converged``; ``max_iterations`` (cap reached on a feasible profile); ``capped``
+    (:attr:`TimeScalingConfig.admm_budget` spent, on a feasible profile);
     ``stalled`` (trust region collapsed without a QP solved to tolerance); ``qp_failed``;
     ``infeasible`` (the profile violates eqs. (12)/(14)/(15) by more than the feasibility
     tolerance: the path cannot be driven from ``(v0, a0)`` within the limits); ``start_infeasible``
@@ -404,6 +424,11 @@ class TimeScalingResult:
     extension actually imposed (they differ from the arguments only with
     :attr:`TimeScalingConfig.project_start_state`; ``start_jerk`` None = free). With the jerk
     bound, ``residuals`` also has ``jerk`` [m/s^3].
+
+    ``capped``: the SCP was stopped by a cap, ``max_iterations`` QPs or the ADMM budget of
+    :attr:`TimeScalingConfig.admm_budget` (anytime bound: the profile is the last feasible
+    iterate when there is one; ``status`` is then ``max_iterations`` / ``capped`` if it is
+    feasible, else ``infeasible``).
     """
 
     success: bool
@@ -421,6 +446,7 @@ class TimeScalingResult:
     u_grid: np.ndarray = field(repr=False)
     start_acceleration: float | None = None
     start_jerk: float | None = None
+    capped: bool = False
 
     @property
     def degree(self) -> int:
@@ -586,6 +612,60 @@ class _QP:
         self.jerk, self.start_jerk = jerk, start_jerk
 
 
+class _Linearisation:
+    """The SCP's model at one point ``w``: Q, the normalised eq. (14)/(15) values and their row
+    scales, the Gauss-Newton residual weights, and with the jerk bound its rows (:meth:`TimeScaler._jerk_rows`)."""
+
+    __slots__ = ("w", "Q", "d1", "scale", "qd_scale", "g", "bbar", "gn", "ex_speed", "elastic", "h", "cd", "c2",
+                 "jhi")
+
+    def __init__(self, scaler: TimeScaler, w: np.ndarray, geo: dict) -> None:
+        self.w = w
+        self.Q = geo["q0"] + scaler._V0 @ w
+        self.d1 = scaler._V1 @ w
+        self.scale = np.exp(2.0 * self.Q) * geo["inv_lim"][:, None]  # 1 / L_bar, (3, k)
+        self.qd_scale = self.scale * geo["qd"]  # row coefficients of dQ', (3, k)
+        self.g = self.scale * geo["p"] + self.qd_scale * self.d1  # current normalised values, (3, k)
+        self.bbar = geo["s_over_vt"] * np.exp(self.Q)
+        self.h = self.cd = self.c2 = self.jhi = None
+
+
+class _Step:
+    """One QP step: the solution ``x``, ``dw`` with eq. (13) exact, dQ and dQ' at the grid and the
+    linearised changes of the eq. (14)/(15) values ``g`` and of the normalised jerk ``h``."""
+
+    __slots__ = ("x", "dw", "dQ", "d1", "g", "h")
+
+    def __init__(self, x: np.ndarray, dw: np.ndarray, dQ: np.ndarray, d1: np.ndarray) -> None:
+        self.x, self.dw, self.dQ, self.d1 = x, dw, dQ, d1
+        self.g = self.h = None
+
+
+class _SCPState:
+    """Mutable state of one SCP solve (:meth:`TimeScaler._scp`): the iterate, its merit, the trust
+    region, damping and OSQP tolerance, the warm start of the next QP and the outcome so far."""
+
+    def __init__(self, w: np.ndarray, phi: float, viol: float, cfg: TimeScalingConfig, nx: int, m: int,
+                 log_cap: np.ndarray) -> None:
+        self.w, self.phi, self.viol = w, phi, viol
+        self.best_w = w if viol <= cfg.feasibility_tolerance else None  # last feasible iterate
+        self.delta = cfg.trust_region_initial
+        self.lam = cfg.proximal_weight
+        self.lam_written = math.nan  # the damping in OSQP's P (NaN: write it)
+        self.eps = cfg.osqp_eps_initial
+        self.warm_x, self.warm_y, self.y = np.zeros(nx), np.zeros(m), np.zeros(m)
+        self.stuck, self.it, self.admm = 0, 0, 0
+        self.soc: np.ndarray | None = None  # second-order correction of the upper jerk rows
+        self.lin: _Linearisation | None = None
+        self.status, self.reason = "max_iterations", f"no convergence within {cfg.max_iterations} SCP iterations"
+        self.converged = False
+        self.ba = 1.0 - cfg.constraint_margin  # grid bound of the QP rows of eqs. (14)/(15)
+        # Excess of the current point over a QP bound up to `relax` is QP round-off (see _write_qp).
+        self.relax = cfg.constraint_margin + 0.5 * cfg.feasibility_tolerance
+        self.log_cap = log_cap
+        self.log_cap_qp = log_cap + math.log1p(-cfg.constraint_margin)  # same margin on eq. (12)
+
+
 class TimeScaler:
     """Reusable SCP solver of eqs. (8)-(15) for one shape (degree l, k grid points); call :meth:`solve` per replan.
 
@@ -603,9 +683,9 @@ class TimeScaler:
 
     State: the OSQP instances and their data arrays are reused by every :meth:`solve` (one scaler
     per thread; not thread-safe): one per problem layout, built on first use (the paper's
-    eqs. (8)-(15); with the jerk bound; with the start jerk). Each solve starts from zero
-    warm-start duals and OSQP's rho is fixed, so a result depends only on the call's inputs (a
-    reused and a fresh scaler agree to ~1e-12), not on earlier calls.
+    eqs. (8)-(15); with the jerk bound; with the start jerk). Each solve's first QP starts from
+    zero primal and dual warm starts and OSQP's rho is fixed, so a result depends only on the
+    call's inputs (a reused and a fresh scaler agree to ~1e-9), not on earlier calls.
     """
 
     def __init__(self, config: TimeScalingConfig | None = None, limits: TimeScalingLimits | None = None) -> None:
@@ -770,6 +850,7 @@ class TimeScaler:
             qp.ia_j2 = (entries(qp.rows_jup, i2 + grid), entries(qp.rows_jlo, i2 + grid))
             qp.ia_sig_j = (entries(qp.rows_jup, isg), entries(qp.rows_jlo, isg))
         qp.ip_diag_q = p_pos[np.arange(iq, iq + k) * (nx + 1)]
+        qp.q_vec = np.zeros(nx)
         qp.Ax = A.ravel()[a_flat].copy()
         qp.Px = P.ravel()[p_flat].copy()
         P_csc = sp.csc_matrix((qp.Px.copy(), p_rows, p_ptr), shape=(nx, nx))
@@ -895,179 +976,233 @@ class TimeScaler:
 
         return self._scp(qp, w, bc, geo, lim, v_target, speed_bound, limits)
 
-    def _scp(  # noqa: C901 (one SCP iteration: QP update, line search, trust region, stopping tests)
-        self, qp: _QP, w: np.ndarray, bc: np.ndarray, geo: dict, lim: np.ndarray, v_target: float,
-        speed_bound: float, limits: TimeScalingLimits,
-    ) -> TimeScalingResult:
-        """SCP loop from the eq.-(13)-consistent initial coefficients ``w`` (see class docstring)."""
+    def _scp(self, qp: _QP, w: np.ndarray, bc: np.ndarray, geo: dict, lim: np.ndarray, v_target: float,
+             speed_bound: float, limits: TimeScalingLimits) -> TimeScalingResult:
+        """SCP loop from the eq.-(13)-consistent initial coefficients ``w`` (see class docstring):
+        one QP per iteration (:meth:`_write_qp`, :meth:`_solve_qp`), a line search on the exact
+        merit (:meth:`_line_search`) and the trust-region update (:meth:`_accept`)."""
         cfg = self.config
-        k, nw = self._k, self._nw
-        V0, V1, V2, wq, S = self._V0, self._V1, self._V2, self._wq, self._S
-        lo, hi, Ax, Px = qp.lo, qp.hi, qp.Ax, qp.Px
-        iq, isg, fs = qp.iq, qp.isg, self._fs
-        solver = qp.solver
-        q0 = geo["q0"]
-        mu = cfg.penalty_weight
-        ba = 1.0 - cfg.constraint_margin  # grid bound of the QP rows of eqs. (14)/(15)
-        log_cap = geo["log_cap"]
-        log_cap_qp = log_cap + math.log1p(-cfg.constraint_margin)  # same margin on eq. (12)
-        # Excess of the current point over a QP bound up to `relax` is QP round-off: the bound is
-        # moved to the current point. Beyond it the elastic sigma takes it at a cost (a sigma
-        # column with a cost but no entries would only spoil OSQP's scaling).
-        relax = cfg.constraint_margin + 0.5 * cfg.feasibility_tolerance
-        p_acc, qd_acc, inv_lim = geo["p"], geo["qd"], geo["inv_lim"][:, None]
-        rows_up, rows_lo, rows_speed = qp.rows_up, qp.rows_lo, qp.rows_speed
-        q_cols = slice(iq, iq + k)
-        q_vec = np.zeros(qp.nx)
-        jerk = qp.jerk
-
         phi, viol = self._merit(w, geo)
         if not math.isfinite(phi):
             return self._result(qp, w, geo, lim, v_target, speed_bound, limits, 0, "infeasible",
                                 "the eq. (13) start state cannot be fitted by exp(Q(u)) without overflow", False)
-        delta = cfg.trust_region_initial
-        lam = cfg.proximal_weight
-        eps = cfg.osqp_eps_initial
-        solver.update_settings(eps_abs=eps, eps_rel=0.1 * eps)
-        warm_y = np.zeros(qp.m)
-        status, reason = "max_iterations", f"no convergence within {cfg.max_iterations} SCP iterations"
-        converged = False
+        st = _SCPState(w, phi, viol, cfg, qp.nx, qp.m, geo["log_cap"])
+        qp.solver.update_settings(eps_abs=st.eps, eps_rel=0.1 * st.eps)
+        for it in range(1, cfg.max_iterations + 1):
+            if st.admm >= cfg.admm_budget:
+                st.status, st.reason = "capped", f"ADMM budget of {cfg.admm_budget} iterations spent"
+                break
+            st.it = it
+            lin = self._write_qp(qp, st, geo)
+            if lin is None:
+                st.status, st.reason = "qp_failed", "non-finite QP data or a lower bound above its upper bound"
+                break
+            x, qp_exact = self._solve_qp(qp, st)
+            if x is None:
+                if st.delta < cfg.trust_region_min:
+                    st.status, st.reason = "qp_failed", "OSQP failed and the trust region collapsed"
+                    break
+                continue
+            step = self._step(qp, st, lin, x)
+            if step is None:  # second-order correction QP of the jerk rows: solve again from the same point
+                continue
+            if self._iterate(qp, st, geo, lin, step, qp_exact):
+                break
+        w = st.w
+        if not st.converged and st.viol > cfg.feasibility_tolerance and st.best_w is not None:
+            w = st.best_w  # anytime: the last feasible iterate (lowest merit among the feasible ones)
+        return self._result(qp, w, geo, lim, v_target, speed_bound, limits, st.it, st.status, st.reason,
+                            st.converged, capped=not st.converged and st.status in ("capped", "max_iterations"))
 
-        def tighten() -> bool:
-            """Inexact SCP: early QPs are solved loosely; tighten OSQP before claiming convergence."""
-            nonlocal eps
-            if eps <= cfg.osqp_eps:
-                return False
-            eps = max(eps * 0.1, cfg.osqp_eps)
-            solver.update_settings(eps_abs=eps, eps_rel=0.1 * eps)
-            return True
+    def _tighten(self, qp: _QP, st: _SCPState) -> bool:
+        """Inexact SCP: early QPs are solved loosely; tighten OSQP before claiming convergence."""
+        if st.eps <= self.config.osqp_eps:
+            return False
+        st.eps = max(st.eps * 0.1, self.config.osqp_eps)
+        qp.solver.update_settings(eps_abs=st.eps, eps_rel=0.1 * st.eps)
+        return True
 
-        it = stuck = 0
-        soc = None  # second-order correction of the upper jerk rows (see below)
-        for it in range(1, cfg.max_iterations + 1):  # noqa: B007 (the count is returned after the loop)
-            # The QP is written in the step (dw, dQg, dDg, sigma) from the current point, so row
-            # values are O(step) and OSQP's relative tolerance stays meaningful.
-            # Convex restriction of eqs. (14)/(15) (convex-concave procedure): with
-            # L = lim exp(-2Q) the exact constraint is |p + q Q'| <= L, linear in Q' with a convex
-            # right side in Q; its tangent at Q_bar under-estimates it, so every QP point with
-            # sigma = 0 satisfies the true eqs. (14)/(15) at the grid. Rows divided by L_bar:
-            # +-(g_bar + q/L_bar dQ') + 2 dQ <= ba.
-            Q = q0 + V0 @ w
-            scale = np.exp(2.0 * Q) * inv_lim  # 1 / L_bar, (3, k)
-            g = scale * (p_acc + qd_acc * (V1 @ w))  # current normalised values, (3, k)
-            coef = (scale * qd_acc).ravel()
+    def _write_qp(self, qp: _QP, st: _SCPState, geo: dict) -> _Linearisation | None:
+        """QP data of the iteration at ``st.w`` (None: data OSQP would reject).
+
+        The QP is written in the step (dw, dQg, dDg, sigma) from the current point, so row values
+        are O(step) and OSQP's relative tolerance stays meaningful. Convex restriction of eqs.
+        (14)/(15) (convex-concave procedure): with L = lim exp(-2Q) the exact constraint is |p + q
+        Q'| <= L, linear in Q' with a convex right side in Q; its tangent at Q_bar under-estimates
+        it, so every QP point with sigma = 0 satisfies the true eqs. (14)/(15) at the grid. Rows
+        divided by L_bar: +-(g_bar + q/L_bar dQ') + 2 dQ <= ba. Excess of the current point over a
+        QP bound up to ``relax`` is QP round-off: the bound is moved to the current point. Beyond
+        it the elastic sigma takes it at a cost (a sigma column with a cost but no entries would
+        only spoil OSQP's scaling). The matrices are written only when they changed (a new point
+        or a new damping): a trust-region or second-order-correction QP changes vectors only,
+        and OSQP then keeps its factorisation.
+        """
+        cfg, k, nw = self.config, self._k, self._nw
+        w, lo, hi, Ax, Px, q_vec = st.w, qp.lo, qp.hi, qp.Ax, qp.Px, qp.q_vec
+        ba, relax, log_cap_qp = st.ba, st.relax, st.log_cap_qp
+        lin = st.lin
+        new_point = lin is None or lin.w is not w
+        if new_point:
+            lin = _Linearisation(self, w, geo)
+            st.lin = lin
+            coef = lin.qd_scale.ravel()
             Ax[qp.ia_up] = coef
             Ax[qp.ia_lo] = -coef
-            ex_up = np.maximum(g - ba, 0.0).ravel()
-            ex_lo = np.maximum(-g - ba, 0.0).ravel()
-            ex_speed = np.maximum(Q - log_cap_qp, 0.0)
-            hi[rows_up] = ba - g.ravel() + np.minimum(ex_up, relax)
-            hi[rows_lo] = ba + g.ravel() + np.minimum(ex_lo, relax)
+            g = lin.g.ravel()
+            ex_up = np.maximum(g - ba, 0.0)
+            ex_lo = np.maximum(-g - ba, 0.0)
+            ex_speed = np.maximum(lin.Q - log_cap_qp, 0.0)
+            hi[qp.rows_up] = ba - g + np.minimum(ex_up, relax)
+            hi[qp.rows_lo] = ba + g + np.minimum(ex_lo, relax)
             ex_up, ex_lo, ex_speed = (np.maximum(e - relax, 0.0) for e in (ex_up, ex_lo, ex_speed))
             Ax[qp.ia_sig_up] = -ex_up  # at sigma = 1 the current point satisfies every row
             Ax[qp.ia_sig_lo] = -ex_lo
             Ax[qp.ia_sig_sp] = -ex_speed
-            elastic = ex_up.any() or ex_lo.any() or ex_speed.any()
-            if jerk:
-                h, cd, c2, elastic_j = self._jerk_rows(qp, w, Q, geo, ba, relax, soc)
-                elastic = elastic or elastic_j
-            q_vec[isg] = fs * mu if elastic else 0.0
-            # eq. (12) and the trust region, both on dQ(u_j).
-            lo[rows_speed] = -delta - ex_speed  # keeps lo <= hi and sigma = 1, dQ = 0 feasible
-            hi[rows_speed] = np.maximum(np.minimum(delta, log_cap_qp - Q), np.minimum(0.0, relax + log_cap_qp - Q))
-            # Gauss-Newton of eq. (11): r = bbar (1 + dQ) - 1; proximal (Levenberg-Marquardt)
-            # term lam * mean_j dQ_j^2 damps the step and conditions the QP for ADMM.
-            bbar = geo["s_over_vt"] * np.exp(Q)
-            Px[qp.ip_diag_q] = 2.0 * fs * wq * bbar * bbar + 2.0 * lam
-            q_vec[q_cols] = 2.0 * fs * wq * bbar * (bbar - 1.0)
-            q_vec[:nw] = 2.0 * fs * (S @ w)
-            if not _valid_qp_data(q_vec, Px, Ax, lo, hi):  # OSQP would reject it (and print an error)
-                status, reason = "qp_failed", "non-finite QP data or a lower bound above its upper bound"
-                break
-            solver.update(q=q_vec, l=lo, u=hi, Px=Px, Ax=Ax)
-            solver.warm_start(x=np.zeros(qp.nx), y=warm_y)
-            res = solver.solve(raise_error=False)
-            x = res.x
-            if res.info.status_val not in _SOLVED or x is None or not np.all(np.isfinite(x)):
-                delta *= 0.25
-                tighten()
-                if delta < cfg.trust_region_min:
-                    status, reason = "qp_failed", f"OSQP failed ({res.info.status}) and the trust region collapsed"
-                    break
-                continue
-            # Only a QP solved to tolerance can certify stationarity; a truncated ADMM run
-            # (max_iter) still gives a usable step for the line search below.
-            qp_exact = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-            dw = x[:nw] + qp.E_pinv @ (-(qp.E @ x[:nw]))  # keep eq. (13) exact, not to OSQP tolerance
-            dQ = V0 @ dw
-            g_step = scale * qd_acc * (V1 @ dw)
-            if jerk:
-                h_step = cd * (V1 @ dw) + c2 * (V2 @ dw)
-                # Second-order correction (the Maratos effect of the upper jerk rows): their
-                # linearisation misses 2 s dQ'^2 / R_bar; if that would push the full step over a
-                # bound, solve the QP once more from the same point with those rows lowered by it.
-                quad = 2.0 * c2 * (V1 @ dw) ** 2
-                if soc is None and np.any(h + h_step + 3.0 * dQ + quad > ba + relax):
-                    soc = quad
-                    continue
-                soc = None
-            step = float(np.max(np.abs(dQ)))
-            # Backtracking along the QP step on the exact-penalty merit; the convex model's
-            # prediction uses the violation of the convex restriction (an upper bound).
-            accepted = False
-            predicted = 0.0
-            for t in (1.0, 0.5, 0.25):
-                r_lin = bbar * (1.0 + t * dQ) - 1.0
-                w_t = w + t * dw
-                viol_lin = max(float(np.max(np.abs(g + t * g_step) + 2.0 * t * dQ)) - 1.0,
-                               float(np.max(Q + t * dQ - log_cap)), 0.0)
-                if jerk:
-                    viol_lin = max(viol_lin, float(np.max(np.abs(h + t * h_step) + 3.0 * t * dQ)) - 1.0)
-                predicted = phi - (float(wq @ (r_lin * r_lin)) + float(w_t @ S @ w_t) + mu * viol_lin)
-                if predicted <= 1e-9 + 1e-6 * phi:
-                    break
-                phi_t, viol_t = self._merit(w_t, geo)
-                ratio = (phi - phi_t) / predicted
-                if ratio >= 0.1:
-                    accepted = True
-                    break
-            if not accepted:
-                if qp_exact and t == 1.0 and predicted <= 1e-9 + 1e-6 * phi and not tighten():
-                    converged = True  # the accurate QP predicts no decrease: stationary point
-                    break
-                delta *= 0.25
-                lam = max(lam * 4.0, 1e-3)
-                tighten()
-                if delta < cfg.trust_region_min:
-                    status = "stalled"
-                    reason = "trust region collapsed without a certified stationary point (inexact QPs)"
-                    break
-                continue
-            dphi = phi - phi_t
-            # Infeasibility detection: the elastic phase has stopped reducing the violation.
-            stuck = stuck + 1 if viol_t > cfg.feasibility_tolerance and viol_t > 0.95 * viol else 0
-            w, phi, viol = w_t, phi_t, viol_t
-            if stuck >= 2:
-                status, reason = "infeasible", "the violation of eqs. (12)/(14)/(15) stopped decreasing"
-                break
-            warm_y = res.y
-            if t < 1.0 or ratio < 0.25:
-                delta = max(0.25 * delta, t * step)
-                lam = max(lam * 4.0, 1e-3)
-            elif ratio > 0.75:
-                lam *= 0.3
-                if step >= 0.99 * delta:
-                    delta = min(2.0 * delta, cfg.trust_region_max)
-            if qp_exact and t * step <= cfg.step_tolerance and abs(dphi) <= cfg.objective_tolerance * (phi + 1e-6):
-                if not tighten():
-                    converged = True
-                    break
-        return self._result(qp, w, geo, lim, v_target, speed_bound, limits, it, status, reason, converged)
+            lin.ex_speed = ex_speed
+            lin.elastic = bool(ex_up.any() or ex_lo.any() or ex_speed.any())
+            if qp.jerk:
+                lin.elastic = self._jerk_rows(qp, lin, geo, ba, relax) or lin.elastic
+            q_vec[qp.isg] = self._fs * cfg.penalty_weight if lin.elastic else 0.0
+            # Gauss-Newton of eq. (11): r = bbar (1 + dQ) - 1.
+            bbar = lin.bbar
+            fs_wq = self._fs * self._wq
+            lin.gn = 2.0 * fs_wq * bbar * bbar
+            q_vec[qp.iq : qp.iq + k] = 2.0 * fs_wq * bbar * (bbar - 1.0)
+            q_vec[:nw] = 2.0 * self._fs * (self._S @ w)
+        if qp.jerk:
+            soc = 0.0 if st.soc is None else st.soc
+            hi[qp.rows_jup] = lin.jhi - soc
+        # eq. (12) and the trust region, both on dQ(u_j).
+        lo[qp.rows_speed] = -st.delta - lin.ex_speed  # keeps lo <= hi and sigma = 1, dQ = 0 feasible
+        hi[qp.rows_speed] = np.maximum(np.minimum(st.delta, log_cap_qp - lin.Q),
+                                       np.minimum(0.0, relax + log_cap_qp - lin.Q))
+        # Proximal (Levenberg-Marquardt) term lam * mean_j dQ_j^2: damps the step, conditions the QP.
+        matrices = new_point or st.lam != st.lam_written
+        if matrices:
+            Px[qp.ip_diag_q] = lin.gn + 2.0 * st.lam
+            st.lam_written = st.lam
+        if not _valid_qp_data(q_vec, Px, Ax, lo, hi):  # OSQP would reject it (and print an error)
+            return None
+        if matrices:
+            qp.solver.update(q=q_vec, l=lo, u=hi, Px=Px, Ax=Ax)
+        else:
+            qp.solver.update(q=q_vec, l=lo, u=hi)
+        return lin
 
-    def _jerk_rows(self, qp: _QP, w: np.ndarray, Q: np.ndarray, geo: dict, ba: float, relax: float,
-                   soc: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-        """Write the jerk rows of the QP at the current point; the normalised jerk h (k,), the row
-        coefficients cd, c2 (k,) of dQ', dQ'' and whether the elastic sigma is needed.
+    def _solve_qp(self, qp: _QP, st: _SCPState) -> tuple[np.ndarray | None, bool]:
+        """One warm-started OSQP solve: the step (None after a failure, with the trust region
+        shrunk) and whether it was solved to tolerance. Primal warm start: what the last QP's step
+        still has to go from the current point; dual: the last QP's multipliers."""
+        qp.solver.warm_start(x=st.warm_x, y=st.warm_y)
+        res = qp.solver.solve(raise_error=False)
+        st.admm += res.info.iter
+        x = res.x
+        if res.info.status_val not in _SOLVED or x is None or not np.all(np.isfinite(x)):
+            st.delta *= 0.25
+            self._tighten(qp, st)
+            st.warm_x[:] = 0.0
+            return None, False
+        st.y = res.y
+        # Only a QP solved to tolerance can certify stationarity; a truncated ADMM run
+        # (max_iter) still gives a usable step for the line search below.
+        return x, res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+
+    def _step(self, qp: _QP, st: _SCPState, lin: _Linearisation, x: np.ndarray) -> _Step | None:
+        """The QP's step with eq. (13) made exact, its linearised effects; None when the second-order
+        correction of the jerk rows asks for one more QP from the same point."""
+        nw = self._nw
+        dw = x[:nw] + qp.E_pinv @ (-(qp.E @ x[:nw]))  # keep eq. (13) exact, not to OSQP tolerance
+        step = _Step(x, dw, self._V0 @ dw, self._V1 @ dw)
+        step.g = lin.qd_scale * step.d1
+        if qp.jerk:
+            step.h = lin.cd * step.d1 + lin.c2 * (self._V2 @ dw)
+            # Second-order correction (the Maratos effect of the upper jerk rows): their
+            # linearisation misses 2 s dQ'^2 / R_bar; if that would push the full step over a
+            # bound, solve the QP once more from the same point with those rows lowered by it.
+            quad = 2.0 * lin.c2 * step.d1**2
+            if st.soc is None and np.any(lin.h + step.h + 3.0 * step.dQ + quad > st.ba + st.relax):
+                st.soc = quad
+                st.warm_x[:] = x
+                st.warm_y[:] = st.y
+                return None
+            st.soc = None
+        return step
+
+    def _line_search(self, st: _SCPState, geo: dict, lin: _Linearisation, step: _Step
+                     ) -> tuple[bool, float, float, float, float, float]:
+        """Backtracking along the QP step on the exact-penalty merit; the convex model's prediction
+        uses the violation of the convex restriction (an upper bound). Returns (accepted, t,
+        predicted decrease, ratio, merit, violation) of the last trial."""
+        phi, mu = st.phi, self.config.penalty_weight
+        wq, S, bbar, Q = self._wq, self._S, lin.bbar, lin.Q
+        predicted = ratio = 0.0
+        phi_t, viol_t = phi, st.viol
+        t = 1.0
+        for t in (1.0, 0.5, 0.25):
+            r_lin = bbar * (1.0 + t * step.dQ) - 1.0
+            w_t = st.w + t * step.dw
+            viol_lin = max(float(np.max(np.abs(lin.g + t * step.g) + 2.0 * t * step.dQ)) - 1.0,
+                           float(np.max(Q + t * step.dQ - st.log_cap)), 0.0)
+            if step.h is not None:
+                viol_lin = max(viol_lin, float(np.max(np.abs(lin.h + t * step.h) + 3.0 * t * step.dQ)) - 1.0)
+            predicted = phi - (float(wq @ (r_lin * r_lin)) + float(w_t @ S @ w_t) + mu * viol_lin)
+            if predicted <= 1e-9 + 1e-6 * phi:
+                return False, t, predicted, ratio, phi_t, viol_t
+            phi_t, viol_t = self._merit(w_t, geo)
+            ratio = (phi - phi_t) / predicted
+            if ratio >= 0.1:
+                return True, t, predicted, ratio, phi_t, viol_t
+        return False, t, predicted, ratio, phi_t, viol_t
+
+    def _iterate(self, qp: _QP, st: _SCPState, geo: dict, lin: _Linearisation, step: _Step,
+                 qp_exact: bool) -> bool:
+        """Line search, trust-region update and stopping tests of one SCP iteration; True to stop."""
+        cfg = self.config
+        accepted, t, predicted, ratio, phi_t, viol_t = self._line_search(st, geo, lin, step)
+        size = float(np.max(np.abs(step.dQ)))
+        if not accepted:
+            if qp_exact and t == 1.0 and predicted <= 1e-9 + 1e-6 * st.phi and not self._tighten(qp, st):
+                st.converged = True  # the accurate QP predicts no decrease: stationary point
+                return True
+            st.delta *= 0.25
+            st.lam = max(st.lam * 4.0, 1e-3)
+            self._tighten(qp, st)
+            if st.delta < cfg.trust_region_min:
+                st.status = "stalled"
+                st.reason = "trust region collapsed without a certified stationary point (inexact QPs)"
+                return True
+            st.warm_x[:] = step.x  # the same point again: the last step is the guess
+            st.warm_y[:] = st.y
+            return False
+        dphi = st.phi - phi_t
+        # Infeasibility detection: the elastic phase has stopped reducing the violation.
+        st.stuck = st.stuck + 1 if viol_t > cfg.feasibility_tolerance and viol_t > 0.95 * st.viol else 0
+        st.w, st.phi, st.viol = st.w + t * step.dw, phi_t, viol_t
+        if viol_t <= cfg.feasibility_tolerance:
+            st.best_w = st.w
+        if st.stuck >= 2:
+            st.status, st.reason = "infeasible", "the violation of eqs. (12)/(14)/(15) stopped decreasing"
+            return True
+        # Warm start of the next QP (from the new point): the rest of this step, and its duals.
+        np.multiply(step.x, 1.0 - t, out=st.warm_x)
+        st.warm_y[:] = st.y
+        if t < 1.0 or ratio < 0.25:
+            st.delta = max(0.25 * st.delta, t * size)
+            st.lam = max(st.lam * 4.0, 1e-3)
+        elif ratio > 0.75:
+            st.lam *= 0.3
+            if size >= 0.99 * st.delta:
+                st.delta = min(2.0 * st.delta, cfg.trust_region_max)
+        if qp_exact and t * size <= cfg.step_tolerance and abs(dphi) <= cfg.objective_tolerance * (st.phi + 1e-6):
+            if not self._tighten(qp, st):
+                st.converged = True
+                return True
+        return False
+
+    def _jerk_rows(self, qp: _QP, lin: _Linearisation, geo: dict, ba: float, relax: float) -> bool:
+        """Write the jerk rows of the QP at the point of ``lin`` (its normalised jerk h (k,), the row
+        coefficients cd, c2 (k,) of dQ', dQ'' and the upper rows' bound jhi); whether the elastic
+        sigma is needed.
 
         Jerk bound (extension of eqs. 11-15): ``|s Q'' + 2 s Q'^2 + 3 s' Q' + s''| <= jerk_max
         exp(-3Q)`` (:func:`path_jerk`). As for eq. (14), the right side is replaced by its tangent
@@ -1077,11 +1212,11 @@ class TimeScaler:
         ``c2 = s / R_bar``. The left side is convex in ``Q'`` (``2 s Q'^2``, ``s > 0``), so its
         linearisation under-estimates it: the lower side is a convex restriction (every QP point
         satisfies it), the upper side is exceeded by at most ``2 s dQ'^2 / R_bar``, which the line
-        search on the exact merit rejects.
+        search on the exact merit rejects (and the second-order correction of :meth:`_step` lowers).
         """
-        dQ1, dQ2 = self._V1 @ w, self._V2 @ w
+        dQ1, dQ2 = lin.d1, self._V2 @ lin.w
         s, ds = geo["s"], geo["ds"]
-        sj = np.exp(3.0 * Q) * geo["inv_jmax"]  # 1 / R_bar
+        sj = np.exp(3.0 * lin.Q) * geo["inv_jmax"]  # 1 / R_bar
         h = sj * (s * dQ2 + 2.0 * s * dQ1 * dQ1 + 3.0 * ds * dQ1 + geo["dds"])
         cd = sj * (4.0 * s * dQ1 + 3.0 * ds)
         c2 = sj * s
@@ -1089,11 +1224,12 @@ class TimeScaler:
         qp.Ax[qp.ia_j2[0]], qp.Ax[qp.ia_j2[1]] = c2, -c2
         ex_up = np.maximum(h - ba, 0.0)
         ex_lo = np.maximum(-h - ba, 0.0)
-        qp.hi[qp.rows_jup] = ba - h + np.minimum(ex_up, relax) - (0.0 if soc is None else soc)
+        lin.jhi = ba - h + np.minimum(ex_up, relax)
         qp.hi[qp.rows_jlo] = ba + h + np.minimum(ex_lo, relax)
         ex_up, ex_lo = np.maximum(ex_up - relax, 0.0), np.maximum(ex_lo - relax, 0.0)
         qp.Ax[qp.ia_sig_j[0]], qp.Ax[qp.ia_sig_j[1]] = -ex_up, -ex_lo
-        return h, cd, c2, bool(ex_up.any() or ex_lo.any())
+        lin.h, lin.cd, lin.c2 = h, cd, c2
+        return bool(ex_up.any() or ex_lo.any())
 
     def _control_points(self, w: np.ndarray, q0: float) -> np.ndarray:
         """Bezier control points of Q (degree l) from Q(0) and the Legendre coefficients of Q'."""
@@ -1102,7 +1238,7 @@ class TimeScaler:
 
     def _result(self, qp: _QP, w: np.ndarray, geo: dict, lim: np.ndarray, v_target: float, speed_bound: float,
                 limits: TimeScalingLimits, iterations: int, status: str, reason: str,
-                converged: bool) -> TimeScalingResult:
+                converged: bool, capped: bool = False) -> TimeScalingResult:
         g, Q = self._constraint_values(w, geo)
         v = geo["s_over_vt"] * v_target * np.exp(Q)
         excess = np.max(np.abs(g), axis=1) * lim - lim
@@ -1146,4 +1282,5 @@ class TimeScaler:
             u_grid=self._u,
             start_acceleration=geo["a0"],
             start_jerk=geo["j0"],
+            capped=capped,
         )

@@ -293,8 +293,16 @@ def test_u_at_inverts_time_at(scaler: TimeScaler) -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# Defaults: today's solver, bit for bit
+# Defaults: the committed solver's profiles, to a documented tolerance
 # --------------------------------------------------------------------------------------------
+
+# The fixture was written by the solver at bd2b403 (no QP warm start, 400 ADMM iterations per
+# QP). The warm-started SCP (primal and dual warm start, 100 ADMM iterations per QP, an ADMM
+# budget per solve) reaches the same profiles up to OSQP's tolerance, not bit for bit: measured
+# on the converged fixture problems, traversal time within 3.3e-5 relative and Q(u) within
+# 1.2e-3 (log speed, i.e. 0.12 % in speed). The tolerances below are those with a margin.
+REFERENCE_T_RTOL = 1e-3
+REFERENCE_Q_ATOL = 5e-3
 
 
 def reference_problems():
@@ -308,26 +316,32 @@ def reference_problems():
 
 @pytest.mark.parametrize("project", [False, True])
 def test_defaults_reproduce_the_committed_solver(project: bool) -> None:
-    """Same status, iterations, Q(u) and traversal time as the committed solver (locally the default
-    control points are identical to the last bit; the tolerances leave room for another BLAS, and
-    for OSQP's ~1e-13 memory of the problems solved before). ``project_start_state`` changes only the
-    start-infeasible problems."""
+    """Same status and feasibility as the committed solver on every fixture problem; where it
+    converged, the traversal time within REFERENCE_T_RTOL and Q(u) within REFERENCE_Q_ATOL (see
+    above; a start-infeasible problem is not solved, so it matches exactly). ``project_start_state``
+    changes only the start-infeasible problems."""
     scalers = {tz: TimeScaler(TimeScalingConfig(terminal_acceleration_zero=tz, project_start_state=project), LIMITS)
                for tz in (False, True)}
-    changed = 0
+    changed = compared = 0
     for i, ref, px, py, kwargs, tz in reference_problems():
         sc = scalers[tz]
         res = sc.solve(derivs(px, py, sc.u_grid), **kwargs)
         if project and ref["status"][i] == "start_infeasible":
             changed += res.status != "start_infeasible"
             continue
-        assert res.status == ref["status"][i] and res.iterations == ref["iterations"][i]
+        assert res.status == ref["status"][i], (i, res.status, res.reason)
+        assert res.success == (ref["status"][i] == "converged")
+        assert "jerk" not in res.residuals and res.start_jerk is None
+        if res.status not in ("converged", "start_infeasible"):
+            continue
         # Q itself, not its control points: the degree-31 Bernstein basis amplifies 1e-16 to 1e-12.
         u = np.linspace(0.0, 1.0, 101)
+        atol = REFERENCE_Q_ATOL if res.success else 0.0
         np.testing.assert_allclose(res.q(u), bezier_derivative_matrix(res.degree, u) @ ref["control_points"][i],
-                                   rtol=0, atol=1e-10)
-        assert res.traversal_time == pytest.approx(ref["traversal_time"][i], rel=1e-12)
-        assert "jerk" not in res.residuals and res.start_jerk is None
+                                   rtol=0, atol=atol)
+        assert res.traversal_time == pytest.approx(ref["traversal_time"][i], rel=REFERENCE_T_RTOL if res.success else 0)
+        compared += res.success
+    assert compared >= 5
     # Of the two start-infeasible problems, a0 = 3.5 > ax_max is projected (to 3.0); the other
     # violates eq. (15) at u0 (|alpha| = 2.47 from the path's theta'', independent of a0): kept.
     assert changed == (1 if project else 0)
@@ -351,3 +365,50 @@ def test_start_jerk_and_projection_flag_validation(scaler: TimeScaler) -> None:
             scaler.solve(derivs(px, py, scaler.u_grid), v0=12.0, a0=0.0, v_target=15.0, start_jerk=bad)
     with pytest.raises(ValueError, match="project_start_state"):
         TimeScalingConfig(project_start_state=1)
+
+
+# --------------------------------------------------------------------------------------------
+# Anytime bound and warm start
+# --------------------------------------------------------------------------------------------
+
+
+def test_admm_budget_caps_the_solve_and_returns_a_feasible_iterate() -> None:
+    """A budget smaller than the first QPs need stops the SCP early (status ``capped``, counted
+    in ``capped``) with a profile that still meets the bounds when a feasible iterate was reached;
+    without the cap the same problem converges."""
+    px, py = mid_manoeuvre_path()
+    kwargs = dict(v0=12.0, a0=0.5, v_target=16.0, start_jerk=0.3)
+    limits = limits_with(20.0, JERK_MAX)
+    free = TimeScaler(TimeScalingConfig(project_start_state=True), limits)
+    full = free.solve(derivs(px, py, free.u_grid), **kwargs)
+    assert full.success and not full.capped
+    capped_scaler = TimeScaler(TimeScalingConfig(project_start_state=True, admm_budget=150), limits)
+    res = capped_scaler.solve(derivs(px, py, capped_scaler.u_grid), **kwargs)
+    assert res.capped and not res.success and res.iterations < full.iterations
+    assert res.status in ("capped", "infeasible")
+    if res.feasible:
+        assert res.status == "capped" and max(res.residuals.values()) <= 1e-3 * JERK_MAX
+        # the anytime profile is slower than (or as fast as) the converged one, never faster by much
+        assert res.traversal_time >= full.traversal_time * (1 - 1e-3)
+    with pytest.raises(ValueError, match="admm_budget"):
+        TimeScalingConfig(admm_budget=0)
+
+
+def test_warm_started_solves_do_not_depend_on_the_call_history() -> None:
+    """Each solve's first QP starts cold: a jerk solve with a start jerk gives the same profile on
+    a fresh scaler and after unrelated solves of every layout (plain, jerk, start jerk)."""
+    px, py = lane_change(50.0, 3.5)
+    qx, qy = lane_change(35.0, -3.8, 0.15, 0.25)
+    limits = limits_with(20.0, JERK_MAX)
+    sc = TimeScaler(TimeScalingConfig(project_start_state=True), limits)
+    path, other = derivs(px, py, sc.u_grid), derivs(qx, qy, sc.u_grid)
+    first = sc.solve(path, v0=12.0, a0=0.4, v_target=16.0, start_jerk=-0.5)
+    sc.solve(other, v0=14.0, a0=0.5, v_target=16.0, start_jerk=0.8)
+    sc.solve(other, v0=10.0, a0=0.0, v_target=18.0, limits=LIMITS)
+    again = sc.solve(path, v0=12.0, a0=0.4, v_target=16.0, start_jerk=-0.5)
+    fresh = TimeScaler(TimeScalingConfig(project_start_state=True), limits).solve(
+        path, v0=12.0, a0=0.4, v_target=16.0, start_jerk=-0.5)
+    u = np.linspace(0.0, 1.0, 101)
+    for res in (again, fresh):
+        assert res.status == first.status and res.iterations == first.iterations
+        np.testing.assert_allclose(res.q(u), first.q(u), atol=1e-8)
