@@ -172,3 +172,17 @@ def test_witness_policy_confirms_feasibility(scene):
     assert row["collision"] == (not scene.feasible), (scene.name, row["outcome"])
     if not scene.feasible:
         assert math.isnan(row["time_to_complete_s"])
+
+
+def test_committed_results_cover_the_current_scenes():
+    """results/hard_scenes/ was produced by this set: same scenes, flags and env ids (rerun the
+    command in docs/hard-scenes.md after changing a scene)."""
+    import csv
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "results" / "hard_scenes" / "hard_scenes.csv"
+    rows = list(csv.DictReader(path.open()))
+    expected = {(s.name, s.env_id, str(s.feasible)) for s in SCENES}
+    for policy in H.DEFAULT_POLICIES:
+        got = {(r["scene"], r["env_id"], r["feasible"]) for r in rows if r["policy"] == policy}
+        assert got == expected, policy
