@@ -403,14 +403,20 @@ def load_baseline(path: Path) -> Any:
 
 
 def _baseline_scaler(module: Any, config: Any, limits: Any) -> Any:
-    """``module``'s TimeScaler with the fields of ``config`` and ``limits`` that its classes have."""
+    """``module``'s TimeScaler with ``limits`` and with the fields of ``config`` that differ from the
+    current module's defaults (the planner's settings, e.g. ``project_start_state``); the rest keep
+    the baseline's own defaults (its solver settings), fields its classes lack are left out."""
     import dataclasses
 
-    def convert(cls: Any, value: Any) -> Any:
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in dataclasses.asdict(value).items() if k in names})
+    from planners.time_scaling import TimeScalingConfig
 
-    return module.TimeScaler(convert(module.TimeScalingConfig, config), convert(module.TimeScalingLimits, limits))
+    def convert(cls: Any, value: Any, default: Any = None) -> Any:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in dataclasses.asdict(value).items()
+                      if k in names and (default is None or v != getattr(default, k))})
+
+    return module.TimeScaler(convert(module.TimeScalingConfig, config, TimeScalingConfig()),
+                             convert(module.TimeScalingLimits, limits))
 
 
 def _solve_kwargs(p: TimeScalingProblem, a0: float) -> dict[str, Any]:

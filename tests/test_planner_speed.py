@@ -96,10 +96,52 @@ def test_one_short_episode_reports_every_part(tmp_path, capsys) -> None:
     assert math.isfinite(toppra["traversal_gap_pct"]["median"])
 
 
+def test_config_overrides_and_the_baseline_comparison(tmp_path, capsys) -> None:
+    """--limits/--time-scaling reach the planner's time scaler (the jerk bound shows in the recorded
+    solves' limits and the report); --baseline re-solves the recorded problems with another
+    time_scaling.py side by side (here a copy of the current one: same outcomes and traversal times)."""
+    import shutil
+
+    import planners.time_scaling
+
+    baseline = tmp_path / "baseline_time_scaling.py"
+    shutil.copy(planners.time_scaling.__file__, baseline)
+    out = tmp_path / "speed.json"
+    planner_speed.main(["--envs", "overtake-v0", "--episodes", "1", "--max-steps", "12", "--toppra-paths", "2",
+                        "--repeats", "1", "--limits", "ax_max=2.4,jerk_max=3.5",
+                        "--time-scaling", "project_start_state=True", "--baseline", str(baseline),
+                        "--baseline-paths", "3", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert "planner config overrides" in text and "SCP vs baseline" in text
+    result = json.loads(out.read_text())
+    assert result["meta"]["overrides"] == {"limits": {"ax_max": 2.4, "jerk_max": 3.5},
+                                           "time_scaling": {"project_start_state": True}}
+    base = result["baseline"]
+    assert 1 <= base["compared"] <= 3
+    assert base["feasible"]["current"] == base["feasible"]["baseline"]
+    assert base["status"]["current"] == base["status"]["baseline"]
+    assert abs(base["traversal_rel_diff"]["max"]) <= 1e-9 and abs(base["traversal_rel_diff"]["min"]) <= 1e-9
+    _positive(base["current_cpu"])
+    _positive(base["baseline_cpu"])
+    loop = result["time_scaling_in_loop"]
+    assert loop["n"] > 0 and 0 <= loop["capped"] <= loop["n"]
+    with pytest.raises(ValueError, match="NAME=VALUE"):
+        planner_speed.parse_overrides("jerk_max")
+
+
 @pytest.mark.parametrize("argv, name", [(["--envs", "no-such-v0"], "--envs"), (["--episodes", "0"], "--episodes"),
-                                        (["--split", "training"], "--split")])
+                                        (["--split", "training"], "--split"), (["--limits", "ax_max"], "--limits")])
 def test_bad_arguments_name_the_option(argv, name, capsys) -> None:
     with pytest.raises(SystemExit) as exit_info:
         planner_speed.main(argv)
     assert exit_info.value.code == 2
     assert name in capsys.readouterr().err
+
+
+def test_apply_overrides_rebuilds_the_time_scaler_with_them() -> None:
+    env, paper = planner_speed._make(planner_speed.PAPER, "overtake-v0")
+    planner_speed.apply_overrides(paper, {"limits": {"jerk_max": 3.5, "ax_max": 2.4},
+                                          "time_scaling": {"project_start_state": True}})
+    scaler = paper.timing.scaler
+    assert scaler.limits.jerk_max == 3.5 and scaler.limits.ax_max == 2.4 and scaler.config.project_start_state
+    env.close()
