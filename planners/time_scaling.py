@@ -428,7 +428,7 @@ class TimeScalingResult:
     ``capped``: the SCP was stopped by a cap, ``max_iterations`` QPs or the ADMM budget of
     :attr:`TimeScalingConfig.admm_budget` (anytime bound: the profile is the last feasible
     iterate when there is one; ``status`` is then ``max_iterations`` / ``capped`` if it is
-    feasible, else ``infeasible``).
+    feasible, else ``infeasible``). ``admm_iterations``: OSQP's ADMM iterations of all its QPs.
     """
 
     success: bool
@@ -447,6 +447,7 @@ class TimeScalingResult:
     start_acceleration: float | None = None
     start_jerk: float | None = None
     capped: bool = False
+    admm_iterations: int = 0
 
     @property
     def degree(self) -> int:
@@ -723,6 +724,7 @@ class TimeScaler:
         # OSQP's absolute dual tolerance is compared with the cost gradient, so the cost (eq. 11
         # normalised by v_target^2, grid weights ~1/k) is multiplied by k to get O(1) entries.
         self._fs = float(k)
+        self._budget = config.admm_budget  # ADMM budget of the current solve (see solve)
         self._qps: dict[tuple[bool, bool], _QP] = {}
         self._qp(limits.jerk_max is not None, False)  # the layout of the scaler's own limits, built now
 
@@ -893,7 +895,8 @@ class TimeScaler:
     # ---- main entry -------------------------------------------------------------------------
 
     def solve(self, path: Sequence[np.ndarray] | np.ndarray, *, v0: float, a0: float, v_target: float,
-              limits: TimeScalingLimits | None = None, start_jerk: float | None = None) -> TimeScalingResult:
+              limits: TimeScalingLimits | None = None, start_jerk: float | None = None,
+              admm_budget: int | None = None) -> TimeScalingResult:
         """Time-scale ``path`` ([X, X', X'', X'''] at :attr:`u_grid`) by SCP on eqs. (8)-(15).
 
         ``v0`` [m/s] > 0 and ``a0`` [m/s^2] are the ego's current speed and longitudinal
@@ -901,6 +904,9 @@ class TimeScaler:
         v_current``. ``limits`` overrides the scaler's limits for this call (``jerk_max`` adds the
         jerk bound). ``start_jerk`` [m/s^3] (extension of eq. 13, default None = free) also fixes
         the slope of the acceleration at ``u0``, so that consecutive plans join with continuous jerk.
+        ``admm_budget`` (default None: :attr:`TimeScalingConfig.admm_budget`) caps this solve's ADMM
+        iterations, e.g. what is left of a replan's budget (:attr:`TimeScalingResult.admm_iterations`
+        tells what a solve used).
         """
         limits = self.limits if limits is None else limits
         if not isinstance(limits, TimeScalingLimits):
@@ -909,6 +915,8 @@ class TimeScaler:
         a0 = _check_scalar("a0", a0)
         v_target = _check_scalar("v_target", v_target, positive=True)
         j0 = None if start_jerk is None else _check_scalar("start_jerk", start_jerk)
+        self._budget = (self.config.admm_budget if admm_budget is None
+                        else _check_integer("solve", "admm_budget", admm_budget, 1, 10**7))
         arr = _check_path(path, self._k)
         # Extreme inputs (e.g. a0 >> 0 at v0 ~ 0 needs Q'(0) ~ a0 |X'| / v0^2) can overflow exp(Q);
         # such profiles are rejected by the merit (non-finite) instead of raising or warning.
@@ -989,8 +997,8 @@ class TimeScaler:
         st = _SCPState(w, phi, viol, cfg, qp.nx, qp.m, geo["log_cap"])
         qp.solver.update_settings(eps_abs=st.eps, eps_rel=0.1 * st.eps)
         for it in range(1, cfg.max_iterations + 1):
-            if st.admm >= cfg.admm_budget:
-                st.status, st.reason = "capped", f"ADMM budget of {cfg.admm_budget} iterations spent"
+            if st.admm >= self._budget:
+                st.status, st.reason = "capped", f"ADMM budget of {self._budget} iterations spent"
                 break
             st.it = it
             lin = self._write_qp(qp, st, geo)
@@ -1012,7 +1020,8 @@ class TimeScaler:
         if not st.converged and st.viol > cfg.feasibility_tolerance and st.best_w is not None:
             w = st.best_w  # anytime: the last feasible iterate (lowest merit among the feasible ones)
         return self._result(qp, w, geo, lim, v_target, speed_bound, limits, st.it, st.status, st.reason,
-                            st.converged, capped=not st.converged and st.status in ("capped", "max_iterations"))
+                            st.converged, capped=not st.converged and st.status in ("capped", "max_iterations"),
+                            admm=st.admm)
 
     def _tighten(self, qp: _QP, st: _SCPState) -> bool:
         """Inexact SCP: early QPs are solved loosely; tighten OSQP before claiming convergence."""
@@ -1238,7 +1247,7 @@ class TimeScaler:
 
     def _result(self, qp: _QP, w: np.ndarray, geo: dict, lim: np.ndarray, v_target: float, speed_bound: float,
                 limits: TimeScalingLimits, iterations: int, status: str, reason: str,
-                converged: bool, capped: bool = False) -> TimeScalingResult:
+                converged: bool, capped: bool = False, admm: int = 0) -> TimeScalingResult:
         g, Q = self._constraint_values(w, geo)
         v = geo["s_over_vt"] * v_target * np.exp(Q)
         excess = np.max(np.abs(g), axis=1) * lim - lim
@@ -1283,4 +1292,5 @@ class TimeScaler:
             start_acceleration=geo["a0"],
             start_jerk=geo["j0"],
             capped=capped,
+            admm_iterations=admm,
         )

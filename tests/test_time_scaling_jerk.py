@@ -390,8 +390,15 @@ def test_admm_budget_caps_the_solve_and_returns_a_feasible_iterate() -> None:
         assert res.status == "capped" and max(res.residuals.values()) <= 1e-3 * JERK_MAX
         # the anytime profile is slower than (or as fast as) the converged one, never faster by much
         assert res.traversal_time >= full.traversal_time * (1 - 1e-3)
+    assert 0 < res.admm_iterations < full.admm_iterations
+    # the same cap per call (what is left of a replan's budget) instead of per config
+    per_call = free.solve(derivs(px, py, free.u_grid), **kwargs, admm_budget=150)
+    assert per_call.status == res.status and per_call.iterations == res.iterations
+    assert per_call.traversal_time == pytest.approx(res.traversal_time, rel=1e-9)
     with pytest.raises(ValueError, match="admm_budget"):
         TimeScalingConfig(admm_budget=0)
+    with pytest.raises(ValueError, match="admm_budget"):
+        free.solve(derivs(px, py, free.u_grid), **kwargs, admm_budget=0)
 
 
 def test_warm_started_solves_do_not_depend_on_the_call_history() -> None:
