@@ -70,9 +70,10 @@ LENGTH, WIDTH, LANE_WIDTH = 5.0, 2.0, 4.0
 DEFAULT_CLASS_SIZE = 10
 """m of section III-B used for the fallback class of Fig. 1 (one lateral offset x all Q lengths)."""
 
-CONTINUITY_TOLERANCE = {"speed_mps": 0.5, "acceleration_mps2": 2.0, "yaw_rate_radps": 0.15}
-"""Fig. 7 continuity claim: max |change| between consecutive 0.1 s control steps of the executed
-speed [m/s], acceleration [m/s^2] (i.e. |jerk| <= 20 m/s^3) and yaw rate [rad/s]."""
+CONTINUITY_TOLERANCE = {"speed_mps": 0.5, "acceleration_mps2": 0.413, "yaw_rate_radps": 0.15}
+"""Figs. 7 and 8 continuity claim: max |change| between consecutive 0.1 s control steps of the executed
+speed [m/s], acceleration [m/s^2] (i.e. |jerk| <= 4.13 m/s^3, nuPlan's longitudinal jerk bound) and
+yaw rate [rad/s] (|yaw acceleration| <= 1.5 rad/s^2), emergency-braking steps left out."""
 
 EGO_BLUE, FRONT_GREEN, SIDE_RED = "#1f4fd8", "#2ca02c", "#d62728"
 PLAN_COLOR = (220, 30, 30)
@@ -154,6 +155,7 @@ class EpisodeRecord:
     crashed: bool
     success: bool
     planned: dict[str, np.ndarray] = field(default_factory=dict)  # (K,) plan reference v, a, yaw_rate at t_k
+    emergency: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # (K,) emergency-braking steps
     collided_with: int | None = None  # traffic index hit (None if no collision)
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
 
@@ -230,6 +232,7 @@ class _Recorder:
         self.states: list[str] = []
         self.plans: list[tuple[int, float, Any]] = []
         self.planned: dict[str, list[float]] = {"v": [], "a": [], "yaw_rate": []}
+        self.emergency: list[bool] = []
 
     def reference(self, trajectory: Any, t: float) -> None:
         """Store the plan's reference (v, a, yaw rate) the tracker follows at plan time ``t``."""
@@ -262,6 +265,7 @@ class _Recorder:
             plans=self.plans,
             crashed=crashed,
             planned={k: np.array(v) for k, v in self.planned.items()},
+            emergency=np.array(self.emergency, dtype=bool),
             success=bool(info["is_success"]),
             collided_with=int(info["collided_with"]) if crashed and info["collided_with"] >= 0 else None,
             frames=frames,
@@ -291,6 +295,8 @@ def record_episode(
             if planner.last_info.get("replanned"):
                 rec.plans.append((k, float(info["ego_state"][0]), planner.plan))
             rec.states.append(str(planner.last_info.get("state")))
+            emergencies = int(planner.last_info.get("emergency_steps", 0))
+            rec.emergency.append(emergencies > sum(rec.emergency))
             rec.reference(planner.plan.trajectory, planner.plan_time)
             if render:
                 frames.append(_frame_with_plan(env, rec.plans[-1], rec.states[-1], float(info["time"])))
@@ -463,15 +469,19 @@ def snapshot_indices(t: np.ndarray, count: int = 5, t_end: float | None = None) 
 
 def continuity_jumps(record: EpisodeRecord) -> dict[str, float]:
     """Max |change| between consecutive 10 Hz control steps of speed [m/s], acceleration [m/s^2]
-    and yaw rate [rad/s] (the Fig. 7(b, c) continuity claim); the rest state before the first
-    step (a = yaw rate = 0) is included."""
+    and yaw rate [rad/s] (the Figs. 7-8 (b, c) continuity claim); the rest state before the first
+    step (a = yaw rate = 0) is included, a change into or out of an emergency-braking step
+    (``record.emergency``, counted by the planner) is not."""
     acc = np.concatenate([[0.0], record.acceleration])
     yaw = np.concatenate([[0.0], record.yaw_rate])
-    return {
-        "speed_mps": float(np.max(np.abs(np.diff(record.ego[:, 3])))),
-        "acceleration_mps2": float(np.max(np.abs(np.diff(acc)))),
-        "yaw_rate_radps": float(np.max(np.abs(np.diff(yaw)))),
-    }
+    flags = np.zeros(len(record.acceleration), dtype=bool)
+    flags[: len(record.emergency)] = record.emergency
+    keep = ~(flags | np.concatenate([[False], flags[:-1]]))  # change k: from step k-1 to step k
+
+    def biggest(values: np.ndarray) -> float:
+        return float(np.max(np.abs(np.diff(values))[keep], initial=0.0))
+
+    return {"speed_mps": biggest(record.ego[:, 3]), "acceleration_mps2": biggest(acc), "yaw_rate_radps": biggest(yaw)}
 
 
 def min_bumper_gap(record: EpisodeRecord) -> float:

@@ -78,7 +78,8 @@ METRIC_FIELDS = (
     "outcome", "success", "collision", "at_fault_collision", "offroad", "comfortable", *COMFORT_FIELDS,
     "ttc_within_bound", "making_progress", "score", "progress_ratio", "speed_limit_compliance",
     "time_to_complete_s", "mean_speed_mps", "progress_m", "min_ttc_s", *COMFORT_VALUE_FIELDS,
-    "planning_time_median_s", "planning_time_p99_s", "fallbacks", "steps", "return",
+    "planning_time_median_s", "planning_time_p99_s", "fallbacks", "raw_jerk_steps", "emergency_steps", "steps",
+    "return",
 )
 """The columns :func:`episode_metrics` returns, in CSV order."""
 BOOL_METRICS = ("success", "collision", "at_fault_collision", "offroad", "comfortable", *COMFORT_FIELDS,
@@ -97,6 +98,7 @@ __all__ = [
     "episode_metrics",
     "episode_score",
     "progress_ratio",
+    "raw_jerk_steps",
     "smoothed_acceleration",
     "speed_limit_compliance",
     "within_bound",
@@ -230,11 +232,28 @@ def _states(infos: Sequence[Mapping[str, Any]], initial_info: Mapping[str, Any] 
     return ([initial_info] if initial_info is not None else []) + list(infos)
 
 
+def raw_jerk_steps(time: np.ndarray, acceleration: np.ndarray, emergency: np.ndarray | None = None,
+                   bound: float = COMFORT_BOUNDS["lon_jerk"][1]) -> int:
+    """Steps whose raw (unfiltered) jerk ``|a_k - a_(k-1)| / (t_k - t_(k-1))`` exceeds ``bound``
+    [m/s^3] (nuPlan's longitudinal jerk bound), not counting the steps flagged in ``emergency``
+    ((len(time) - 1,) bools, one per step; e.g. a policy's emergency braking)."""
+    time, acceleration = np.asarray(time, dtype=float), np.asarray(acceleration, dtype=float)
+    if len(time) < 2:
+        return 0
+    over = np.abs(np.diff(acceleration)) > bound * np.diff(time)
+    if emergency is not None:
+        over &= ~np.asarray(emergency, dtype=bool)
+    return int(over.sum())
+
+
 def episode_metrics(infos: Sequence[Mapping[str, Any]], rewards: Sequence[float], planning_times: Sequence[float],
                     fallbacks: float = math.nan, initial_info: Mapping[str, Any] | None = None,
-                    reference_speed: float | None = None, speed_limit: float | None = None) -> dict[str, Any]:
+                    reference_speed: float | None = None, speed_limit: float | None = None,
+                    emergency: Sequence[bool] | None = None) -> dict[str, Any]:
     """Metrics of one episode (:data:`METRIC_FIELDS`) from its per-step infos, rewards and predict()
-    wall times; ``initial_info`` (the reset info) adds the start state to the comfort series."""
+    wall times; ``initial_info`` (the reset info) adds the start state to the comfort series.
+    ``emergency`` (one bool per step, from a policy that reports it) marks the emergency-braking
+    steps: counted in ``emergency_steps`` (NaN without) and left out of ``raw_jerk_steps``."""
     if not infos:
         raise ValueError("an episode needs at least one step")
     if not (len(infos) == len(rewards) == len(planning_times)):
@@ -245,6 +264,11 @@ def episode_metrics(infos: Sequence[Mapping[str, Any]], rewards: Sequence[float]
     heading = np.array([float(np.asarray(i["ego_state"])[2]) for i in states])
     signals = comfort_signals(time, [i["acceleration"] for i in states], [i["lateral_acceleration"] for i in states],
                               heading)
+    flags = None if emergency is None else np.asarray(emergency, dtype=bool)
+    if flags is not None and flags.shape != (len(infos),):
+        raise ValueError(f"emergency must have one flag per step ({len(infos)}), got shape {flags.shape}")
+    acceleration = np.array([float(i["acceleration"]) for i in states])
+    step_flags = None if flags is None else flags[len(flags) - (len(states) - 1):]
     last = infos[-1]
     success = bool(last["is_success"])
     collision = any(bool(i["crashed"]) for i in infos)
@@ -278,6 +302,8 @@ def episode_metrics(infos: Sequence[Mapping[str, Any]], rewards: Sequence[float]
         "planning_time_median_s": float(np.median(times)),
         "planning_time_p99_s": float(np.percentile(times, 99)),
         "fallbacks": float(fallbacks),
+        "raw_jerk_steps": raw_jerk_steps(time, acceleration, step_flags),
+        "emergency_steps": math.nan if flags is None else int(flags.sum()),
         "steps": len(infos),
         "return": float(np.sum(rewards)),
     }

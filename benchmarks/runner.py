@@ -230,12 +230,15 @@ def _play(env: Any, policy: Any, seed: int) -> dict[str, Any]:
     reference_speed, speed_limit = _scenario_reference(env)
     if hasattr(policy, "reset"):
         policy.reset()
-    infos, rewards, planning_times = [], [], []
-    state, episode_start = None, True
+    infos, rewards, planning_times, emergency = [], [], [], []
+    state, episode_start, emergencies = None, True, 0
     while True:
         start = time.perf_counter()
         action, state = policy.predict(obs, state=state, episode_start=np.array([episode_start]), deterministic=True)
         planning_times.append(time.perf_counter() - start)
+        count = _emergency_count(policy)
+        emergency.append(count is not None and count > emergencies)
+        emergencies = emergencies if count is None else count
         episode_start = False
         obs, reward, terminated, truncated, info = env.step(action)
         infos.append(info)
@@ -246,9 +249,18 @@ def _play(env: Any, policy: Any, seed: int) -> dict[str, Any]:
     fallbacks = math.nan
     if isinstance(last_info, dict) and last_info.get("fallbacks") is not None:
         fallbacks = float(last_info["fallbacks"])
+    reports = _emergency_count(policy) is not None
     metrics = episode_metrics(infos, rewards, planning_times, fallbacks, initial_info=reset_info,
-                              reference_speed=reference_speed, speed_limit=speed_limit)
+                              reference_speed=reference_speed, speed_limit=speed_limit,
+                              emergency=emergency if reports else None)
     return {**metrics, "wall_time_s": time.perf_counter() - wall_start, "cpu_time_s": time.process_time() - cpu_start}
+
+
+def _emergency_count(policy: Any) -> int | None:
+    """The policy's running count of emergency-braking steps (``last_info["emergency_steps"]``), if it reports one."""
+    info = getattr(policy, "last_info", None)
+    value = info.get("emergency_steps") if isinstance(info, dict) else None
+    return None if value is None else int(value)
 
 
 def _row(task: EpisodeTask, metrics: dict[str, Any], code_hash: str) -> dict[str, Any]:

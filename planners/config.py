@@ -43,6 +43,7 @@ class RulesConfig:
     creep: bool = True  # a start-up from low speed uses a constant-acceleration profile
     follower_speed: bool = True  # the SLOW-DOWN fallback does not brake below a car close behind
     fallback_lane: bool = True  # the fallback steers one lane towards home, holding beside a car alongside
+    drop_back: bool = True  # an aborted pass drops back behind the vehicle it was passing before merging back
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -87,7 +88,7 @@ class ExtensionConfig:
     min_passing_speed_gain: float = 2.5  # [m/s] an overtake must be driven this much faster than the overtaken vehicle
     running_passing_speed_gain: float = 1.0  # [m/s] the same margin for continuing a running overtake (hysteresis)
     side_switch_gain: float = 2.0  # [m/s] rule side_switch: this far below cruise, switch to a lane this much faster
-    fallback_deceleration: float = 3.0  # [m/s^2] SLOW-DOWN braking profile when no plan is admissible
+    fallback_deceleration: float = 2.0  # [m/s^2] SLOW-DOWN braking profile when no plan is admissible
     emergency_ttc: float = 1.5  # [s] below this time to collision with nothing admissible: SYSTEM-STOP
     creep_speed: float = 3.0  # [m/s] rule creep: below this speed a start-up uses a constant-acceleration profile
     creep_acceleration: float = 1.5  # [m/s^2] acceleration of that start-up profile
@@ -96,16 +97,22 @@ class ExtensionConfig:
     follow_relaxation: float = 2.0  # [s] a gap error closes at gap error / this (relative speed of the follow speed)
     lane_keep_preview: float = 4.0  # [s] the VO judges the lane-keeping candidate on its samples this far ahead
     slot_horizon: float = 20.0  # [s] rule platoon_end: a closing return gap must still be long enough this much later
-    # Issue 19 switches, off by default (today's planner); the jerk bound is limits.jerk_max and the
-    # start-state projection time_scaling.project_start_state.
-    stitching: bool = False  # a replan starts from the previous plan's state at the current time (eq. 13 + start jerk)
+    # Smooth replanning (the jerk bound itself is limits.jerk_max, the start-state projection
+    # time_scaling.project_start_state; docs/planner.md, "Comfort").
+    stitching: bool = True  # a replan starts from the previous plan's state at the current time (eq. 13 + start jerk)
     stitching_position_tolerance: float = 0.5  # [m] ... when the tracked position is this close to the plan's
     stitching_speed_tolerance: float = 0.5  # [m/s] ... and the tracked speed this close; else the measured state
+    fallback_jerk: float | None = 2.5  # [m/s^3] SLOW-DOWN braking and the creep start-up change their acceleration
+    # at most this fast (None: at once)
+    comfort_deceleration: float = 4.0  # [m/s^2] braking beyond this (nuPlan's comfort bound is 4.05) is an emergency:
+    # at once, jerk unlimited, counted in emergency_steps
     verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
 
     def __post_init__(self) -> None:
         if not isinstance(self.stitching, bool):
             raise TypeError(f"ExtensionConfig.stitching must be a bool, got {self.stitching!r}")
+        if self.fallback_jerk is not None:
+            _check_ranges(self, (("fallback_jerk", 0.1, 1000.0),))
         if self.verification not in VERIFICATION_MODES:
             raise ValueError(f"ExtensionConfig.verification must be one of {VERIFICATION_MODES}, "
                              f"got {self.verification!r}")
@@ -117,6 +124,7 @@ class ExtensionConfig:
                 ("running_passing_speed_gain", 0.0, 40.0),
                 ("side_switch_gain", 0.0, 40.0),
                 ("fallback_deceleration", 0.1, 20.0),
+                ("comfort_deceleration", 0.1, 20.0),
                 ("emergency_ttc", 0.0, 60.0),
                 ("plan_check_horizon", 0.0, 60.0),
                 ("lane_keep_preview", 0.0, 60.0),
@@ -146,10 +154,12 @@ class PlannerConfig:
     vo: VelocityObstacleConfig = field(
         default_factory=lambda: VelocityObstacleConfig(s_min=0.0, s_max=1.5, horizon=2.5)
     )
-    time_scaling: TimeScalingConfig = field(default_factory=TimeScalingConfig)  # l, SCP settings (III-E)
+    time_scaling: TimeScalingConfig = field(
+        default_factory=lambda: TimeScalingConfig(project_start_state=True)
+    )  # l, SCP settings (III-E); a start state outside eqs. (14)/(15) is projected onto them
     limits: TimeScalingLimits = field(
-        default_factory=lambda: TimeScalingLimits(v_max=20.0, ax_max=3.0, ay_max=2.5, alpha_max=1.0)
-    )  # eq. (14)
+        default_factory=lambda: TimeScalingLimits(v_max=20.0, ax_max=2.0, ay_max=2.5, alpha_max=1.0, jerk_max=2.5)
+    )  # eq. (14) within nuPlan's comfort bounds, plus the jerk bound (an extension)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     assessment: AssessmentConfig = field(default_factory=AssessmentConfig)  # II-B 1)
     extensions: ExtensionConfig = field(default_factory=ExtensionConfig)

@@ -49,13 +49,14 @@ from planners.behaviour import (
     recommend,
 )
 from planners.config import PlannerConfig, RulesConfig
-from planners.fallback import braking_trajectory, follow_speed, required_deceleration, stop_action
+from planners.fallback import follow_speed, slow_down_profile, stop_action
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, ellipse_semi_axes, single_observation
 from planners.primitives import OVERTAKE, CandidateSet, bicycle_course_curvature, prompt_lane_keeping
-from planners.rules import fallback_target, follower_speed, hold_lane, start_blocked
+from planners.rules import drop_back_speed, fallback_target, follower_speed, hold_lane, start_blocked
 from planners.scene import Scene
 from planners.search import CandidateEvaluation, SearchContext, evaluate_situation, overtaken_vehicle
 from planners.selector import load_selector
+from planners.time_scaling import stitched_start
 from planners.timing import CandidateTiming
 from planners.tracker import track
 from planners.trajectory import EgoState, TimedTrajectory
@@ -75,6 +76,7 @@ class Plan:
     s_res: np.ndarray  # (N,) of the searched family (NaN where not searched or not admissible)
     searched: np.ndarray  # family indices that went through the VO
     family: CandidateSet
+    emergency: bool = False  # a fallback braking beyond comfort (counted per step in emergency_steps)
 
 
 class PaperPlanner:
@@ -117,7 +119,8 @@ class PaperPlanner:
             max_lateral=LANE_WIDTH * (self.lanes_count + 1),
         )
         self.dt = 1.0 / float(env_config["policy_frequency"])
-        self.semi_axes = ellipse_semi_axes(float(env_config["noise_position_std"]), self.config.vo.k_sigma)
+        self.position_sigma = float(env_config["noise_position_std"])
+        self.semi_axes = ellipse_semi_axes(self.position_sigma, self.config.vo.k_sigma)
         self.tracker_config = replace(
             self.config.tracker,
             control_period=self.dt,
@@ -138,7 +141,7 @@ class PaperPlanner:
         moves results at ~1e-9, enough to flip a decision late in an episode, so an episode's
         actions must not depend on the episodes the planner drove before (tested).
         """
-        self.timing = CandidateTiming(self.config, self.semi_axes)
+        self.timing = CandidateTiming(self.config, self.semi_axes, self.position_sigma)
         self.broker.reset()
         self.plan: Plan | None = None
         self.plan_time = 0.0
@@ -152,6 +155,10 @@ class PaperPlanner:
         self.replans = 0
         self.widenings = 0
         self.creeps = 0
+        self.stitched = 0  # replans started from the previous plan's state
+        self.emergency_steps = 0  # steps braking beyond comfort: an emergency fallback or SYSTEM-STOP
+        self.start: EgoState | None = None  # the last replan's start state (its frame)
+        self.start_jerk: float | None = None
         self.last_info: dict[str, Any] = {}
         self.last_search: tuple[SearchContext, CandidateEvaluation] | None = None  # the last replan's search
 
@@ -189,7 +196,9 @@ class PaperPlanner:
         if self.broker.state is BrokerState.STOP:
             scene = self._scene(d, obs)
             action = stop_action(scene, fallback_target(scene, self.home_lane, self.config), self.tracker_config)
+            self.emergency_steps += int(scene.ego_speed > 0.0)
         else:
+            self.emergency_steps += int(self.plan.emergency)
             action = track(
                 self.plan.trajectory,
                 self.plan_time,
@@ -207,6 +216,8 @@ class PaperPlanner:
                 "replans": self.replans,
                 "widenings": self.widenings,
                 "creeps": self.creeps,
+                "stitched": self.stitched,
+                "emergency_steps": self.emergency_steps,
                 "time_scalings": self.time_scalings,
                 "plan_kind": None if self.plan is None else self.plan.kind,
             }
@@ -226,6 +237,7 @@ class PaperPlanner:
         self.prev = (d.ego_speed, d.ego_heading, float(self.last_action[1]))
 
     def _ego_state(self, scene: Scene) -> EgoState:
+        """The measured ego state in the frame of a replan at this step (x = 0)."""
         course, curvature = bicycle_course_curvature(scene.ego_heading, float(self.last_action[1]))
         return EgoState(
             x=0.0,
@@ -236,6 +248,21 @@ class PaperPlanner:
             curvature=curvature,
         )
 
+    def _start_state(self, scene: Scene, t_old: float, x_old: float) -> tuple[EgoState, float | None]:
+        """Where a replan at this step starts (eq. 13 and its start-jerk extension): the previous
+        plan's state at its time ``t_old`` when the ego tracks it within the stitching tolerances
+        (:func:`planners.time_scaling.stitched_start`; ``x_old`` = the dead-reckoned ego x in that
+        plan's frame), else the measured state with a free start jerk; in the new frame (x = 0 at the ego)."""
+        ext, measured = self.config.extensions, self._ego_state(scene)
+        if not ext.stitching or self.plan is None or self.broker.state is BrokerState.STOP:
+            return measured, None
+        start, jerk = stitched_start(self.plan.trajectory, t_old, replace(measured, x=x_old),
+                                     ext.stitching_position_tolerance, ext.stitching_speed_tolerance)
+        if jerk is None:
+            return measured, None
+        self.stitched += 1
+        return replace(start, x=start.x - x_old, speed=max(start.speed, 0.1)), jerk
+
     def _context(
         self,
         scene: Scene,
@@ -244,11 +271,14 @@ class PaperPlanner:
         running_overtake: bool,
         timing: CandidateTiming,
         time_scale_unneeded: bool = False,
+        start: EgoState | None = None,
+        start_jerk: float | None = None,
     ) -> SearchContext:
         return SearchContext(
             scene=scene,
             assessment=assessment,
-            ego=self._ego_state(scene),
+            ego=self._ego_state(scene) if start is None else start,
+            start_jerk=start_jerk,
             config=self.config,
             semi_axes=self.semi_axes,
             home_lane=home_lane,
@@ -266,6 +296,7 @@ class PaperPlanner:
         """One replan: the paper's pipeline (Fig. 2, Fig. 6) as numbered stages."""
         cfg = self.config
         self.replans += 1
+        self.start, self.start_jerk = self._start_state(scene, self.plan_time, self.x)
         self.x, self.plan_time = 0.0, 0.0
         running = self.broker.state is BrokerState.RUN_OVERTAKE
         self.front_passed = self.front_passed and running
@@ -274,7 +305,8 @@ class PaperPlanner:
         if self.home_lane is None:
             self.home_lane = assessment.ego_lane
         # 1.-4. Candidates, selection with widening, VO screening, time scaling of the ranked admissible ones
-        ctx = self._context(scene, assessment, self.home_lane, running, self.timing)
+        ctx = self._context(scene, assessment, self.home_lane, running, self.timing, start=self.start,
+                            start_jerk=self.start_jerk)
         ev = self._search(ctx, self.pass_lane if running else None)
         self.last_search = (ctx, ev)
         self._record_selection(ctx)
@@ -315,6 +347,9 @@ class PaperPlanner:
             elif not s_res[0] >= cfg.overtake_min_scale:  # nothing admissible: the least bad overtaking candidate
                 best = select_candidate(s_res[overtaking]) if len(overtaking) else None
                 choice = int(overtaking[best]) if best is not None else 0
+        if choice == 0 and overtaking_now and not passed and cfg.rules.drop_back:  # an aborted pass drops back
+            s_res = s_res.copy()
+            s_res[0] = min(s_res[0], drop_back_speed(scene, ev.front, cfg) / v_nom)
         if choice == 0 and state is BrokerState.RUN_SLOW_DOWN:  # follow the front vehicle at a distance
             s_res = s_res.copy()
             a = ev.assessment
@@ -324,7 +359,7 @@ class PaperPlanner:
             )
         if choice == 0 and overtaking_now and passed and not s_res[0] >= cfg.overtake_min_scale and cfg.rules.hold_lane:
             s_return = float(np.nan_to_num(s_res[0], nan=0.0))  # NaN: no admissible speed
-            hold = hold_lane(scene, self.home_lane, self._ego_state(scene), s_return, v_nom, self.semi_axes, cfg)
+            hold = hold_lane(scene, self.home_lane, self.start, s_return, v_nom, self.semi_axes, cfg)
             if hold is not None:
                 family, s_res, searched = hold
         return family, s_res, searched, choice
@@ -372,31 +407,31 @@ class PaperPlanner:
             s = 1.0 if not math.isnan(s) else s
         profile = profiles.get(int(choice)) if kind == "overtake" else None
         if profile is None:
-            profile = self.timing.profile(family, int(choice), s * v_nom, scene, float(self.last_action[0]))
+            profile = self.timing.profile(family, int(choice), s * v_nom, scene, self.start, self.start_jerk)
         if profile is not None:
             traj, creep = profile
             self.creeps += int(creep)
             return Plan(traj, int(choice), kind, s, s_res, searched, family)
         self.fallbacks += 1
-        return Plan(self._slow_down(scene, s, v_nom), -1, "fallback", math.nan, s_res, searched, family)
+        traj, emergency = self._slow_down(scene, s, v_nom)
+        return Plan(traj, -1, "fallback", math.nan, s_res, searched, family, emergency)
 
-    def _slow_down(self, scene: Scene, s: float, v_nom: float) -> TimedTrajectory:
+    def _slow_down(self, scene: Scene, s: float, v_nom: float) -> tuple[TimedTrajectory, bool]:
         """6. The SLOW-DOWN fallback: brake along a prompt lane keeping to the fallback lane, to the
-        admissible speed but not below rule ``follower_speed``'s, at the rate the leader needs."""
+        admissible speed but not below rule ``follower_speed``'s, at the rate the leader needs
+        (:func:`planners.fallback.slow_down_profile`: comfortable, or an emergency brake, flagged True)."""
         cfg = self.config
-        v0 = max(scene.ego_speed, 0.1)
-        a0 = self.timing.start_acceleration(float(self.last_action[0]))
+        v0 = max(self.start.speed, 0.1)
+        a0 = float(self.start.acceleration)
         y_target = fallback_target(scene, self.home_lane, self.config)
         lanes = scene.in_lane(scene.ego_lateral) | scene.in_lane(y_target)  # traffic in the lanes it drives through
         leader = scene.nearest_ahead(lanes)
         v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
         if cfg.rules.follower_speed:
             v_end = max(v_end, follower_speed(scene, lanes, leader, cfg))
-        decel = required_deceleration(scene, leader, self.semi_axes, cfg, -self.tracker_config.acceleration_bounds[0])
-        path = prompt_lane_keeping(self._ego_state(scene), y_target, cfg.primitives).derivatives(self.timing.u_out, 0)[
-            0
-        ][0]
-        return braking_trajectory(path, v0, a0, decel, v_end)
+        path = prompt_lane_keeping(self.start, y_target, cfg.primitives).derivatives(self.timing.u_out, 0)[0][0]
+        return slow_down_profile(path, scene, leader, v0, a0, v_end, self.semi_axes, self.position_sigma, cfg,
+                                 -self.tracker_config.acceleration_bounds[0])
 
     # ------------------------------------------------------------------ inspection
     def evaluate_candidates(self, observation: np.ndarray) -> CandidateEvaluation:

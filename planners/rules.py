@@ -25,6 +25,7 @@ from planners.trajectory import EgoState
 
 __all__ = [
     "creep_start",
+    "drop_back_speed",
     "fallback_lane",
     "fallback_target",
     "follower_speed",
@@ -197,6 +198,21 @@ def creep_start(ego_speed: float, v0: float, v_target: float, config: PlannerCon
     Returns whether to. Off: False (always the SCP time scaling).
     """
     return v_target > v0 + 0.5 and ego_speed < config.extensions.creep_speed
+
+
+def drop_back_speed(scene: Scene, front: int | None, config: PlannerConfig) -> float:
+    """Rule ``drop_back``. Situation: a running pass with no feasible overtaking candidate left before
+    it has passed its vehicle ``front`` (e.g. oncoming traffic on a two-way road): the lane keeping
+    that merges back is driven at the VO's speed, which settles at the overtaken vehicle's own
+    speed once the ego is beside or just behind it, so the ego stays half in the passing lane for
+    as long as the vehicle stays there. Returns a speed cap [m/s]: following ``front`` at the
+    SLOW-DOWN follow distance (:func:`planners.fallback.gap_follow_speed` on the bumper gap along
+    the road, negative while alongside), so the ego drops back behind it and merges into the gap.
+    Off: infinite (no cap)."""
+    if front is None or not config.rules.drop_back:
+        return float("inf")
+    gap = float(scene.position[front, 0]) - VEHICLE_LENGTH
+    return gap_follow_speed(gap, float(scene.velocity[front, 0]), config)
 
 
 def follower_speed(scene: Scene, lanes: np.ndarray, leader: int | None, config: PlannerConfig) -> float:

@@ -61,13 +61,14 @@ class SearchContext:
 
     scene: Scene
     assessment: Assessment
-    ego: EgoState
+    ego: EgoState  # the replan's start: the measured state, or the previous plan's (stitching)
     config: PlannerConfig
     semi_axes: np.ndarray
     home_lane: int
     timing: CandidateTiming
     selector: Any  # a selector (planners.selector.search_tiers) or None: every candidate
-    last_acceleration: float = 0.0
+    last_acceleration: float = 0.0  # the last commanded acceleration (a feature of the selector)
+    start_jerk: float | None = None  # the start jerk of a stitched replan (None: free)
     running_overtake: bool = False
     front_passed: bool = False  # the running overtake has passed its vehicle (latched until it ends)
     stopped: bool = False  # the Decision Broker is in SYSTEM-STOP
@@ -251,7 +252,7 @@ def _time_scale_ranked(
     profiles: dict[int, Profile] = {}
     best: int | None = None
     for j in ranking:
-        profile = ctx.timing.profile(family, int(j), float(s_res[j]) * v_nom, ctx.scene, ctx.last_acceleration)
+        profile = ctx.timing.profile(family, int(j), float(s_res[j]) * v_nom, ctx.scene, ctx.ego, ctx.start_jerk)
         status[j] = profile is not None
         if profile is not None:
             profiles[int(j)] = profile

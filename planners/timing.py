@@ -17,17 +17,23 @@ from planners.primitives import CandidateSet
 from planners.rules import creep_start
 from planners.scene import Scene
 from planners.time_scaling import TimeScaler
-from planners.verification import PLAN_CHECK_SHRINK, trajectory_collides
+from planners.trajectory import EgoState, TimedTrajectory
+from planners.verification import PLAN_CHECK_SHRINK, oriented_trajectory_collides, trajectory_collides
 
-__all__ = ["CandidateTiming", "Profile"]
+__all__ = ["EASE_TOLERANCE", "CandidateTiming", "Profile"]
+
+EASE_TOLERANCE = 0.05
+"""[m/s^2] a start braking this much beyond ``ax_max`` is eased into eq. (14)'s bounds by a jerk-limited
+profile (:meth:`CandidateTiming.profile`) instead of being projected onto them in one step."""
 
 
 
 class CandidateTiming:
     """Time-scales and verifies single candidates (stages 4-5); counts the SCP solves."""
 
-    def __init__(self, config: PlannerConfig, semi_axes: np.ndarray) -> None:
+    def __init__(self, config: PlannerConfig, semi_axes: np.ndarray, position_sigma: float = 0.0) -> None:
         self.config = config
+        self.position_sigma = float(position_sigma)  # [m] perception noise of the traffic positions
         self.scaler = TimeScaler(config.time_scaling, config.limits)
         self.check_axes = PLAN_CHECK_SHRINK * np.asarray(semi_axes)
         self.u_out = np.linspace(0.0, 1.0, config.trajectory_samples)
@@ -38,25 +44,37 @@ class CandidateTiming:
         ax = self.config.limits.ax_max
         return float(np.clip(last_acceleration, -ax, ax))
 
-    def profile(self, family: CandidateSet, j: int, v_target: float, scene: Scene, last_acceleration: float
-                ) -> Profile | None:
-        """Candidate ``j`` time-scaled to ``v_target`` (eqs. 8-15) from the ego's speed and
-        acceleration, or the start-up creep profile near standstill (flag True): None when the SCP
-        fails or the timed plan enters a traffic ellipse within ``plan_check_horizon``."""
+    def profile(self, family: CandidateSet, j: int, v_target: float, scene: Scene, start: EgoState,
+                start_jerk: float | None = None) -> Profile | None:
+        """Candidate ``j`` time-scaled to ``v_target`` (eqs. 8-15) from the replan's ``start`` state
+        (speed and acceleration of eq. 13; ``start_jerk`` its extension, see
+        :func:`planners.time_scaling.stitched_start`), or the start-up creep profile near
+        standstill (flag True): None when the SCP fails or the timed plan fails verification
+        (:meth:`verified`). A stitched start the SCP cannot meet is retried with a free start jerk."""
         cfg = self.config
-        horizon = cfg.extensions.plan_check_horizon
-        v0 = max(scene.ego_speed, 0.1)
-        a0 = self.start_acceleration(last_acceleration)
+        v0 = max(start.speed, 0.1)
+        a0 = self.start_acceleration(start.acceleration)
         if not v_target > 0.05:  # also NaN: nothing to time-scale
             return None
+        if start.acceleration < -cfg.limits.ax_max - EASE_TOLERANCE and cfg.extensions.fallback_jerk is not None:
+            # Braking harder than eq. (14) admits (a fallback at up to comfort_deceleration): easing the
+            # acceleration into the bounds at the fallback's jerk, not by a step to -ax_max.
+            path_xy = family.subset([j]).derivatives(self.u_out, 0)[0][0]
+            traj = braking_trajectory(path_xy, v0, float(start.acceleration), cfg.limits.ax_max, v_target,
+                                      cfg.extensions.fallback_jerk)
+            return (traj, False) if self.verified(traj, scene) else None
         if cfg.rules.creep and creep_start(scene.ego_speed, v0, v_target, cfg):
             path_xy = family.subset([j]).derivatives(self.u_out, 0)[0][0]
-            traj = braking_trajectory(path_xy, v0, a0, cfg.extensions.creep_acceleration, v_target)
-            if not trajectory_collides(traj, scene.position, scene.velocity, self.check_axes, horizon):
+            traj = braking_trajectory(path_xy, v0, a0, cfg.extensions.creep_acceleration, v_target,
+                                      cfg.extensions.fallback_jerk)
+            if self.verified(traj, scene):
                 return traj, True
         path = [a[0] for a in family.subset([j]).derivatives(self.scaler.u_grid, 3)]
         self.solves += 1
-        result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target)
+        result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target, start_jerk=start_jerk)
+        if start_jerk is not None and not (result.success or result.feasible):
+            self.solves += 1
+            result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target)
         if not (result.success or result.feasible):
             return None
         out_path = [a[0] for a in family.subset([j]).derivatives(self.u_out, 2)]
@@ -64,6 +82,15 @@ class CandidateTiming:
             traj = result.trajectory(self.u_out, out_path)
         except ValueError:  # degenerate profile (e.g. udot underflow)
             return None
-        if trajectory_collides(traj, scene.position, scene.velocity, self.check_axes, horizon):
-            return None
-        return traj, False
+        return (traj, False) if self.verified(traj, scene) else None
+
+    def verified(self, traj: TimedTrajectory, scene: Scene) -> bool:
+        """Stage 5: the timed plan against the constant-velocity prediction of every observed vehicle
+        (:attr:`planners.config.ExtensionConfig.verification`): the shrunk VO ellipse over
+        ``plan_check_horizon`` ("ellipse"), or the env's oriented footprints inflated by
+        ``k_sigma`` x the perception noise over the plan's whole duration ("oriented")."""
+        ext = self.config.extensions
+        if ext.verification == "oriented":
+            return not oriented_trajectory_collides(traj, scene.position, scene.velocity, self.position_sigma,
+                                                    self.config.vo.k_sigma)
+        return not trajectory_collides(traj, scene.position, scene.velocity, self.check_axes, ext.plan_check_horizon)

@@ -76,25 +76,34 @@ def test_fig9_collision_without_scaling_and_none_with_it(result):
     assert s["unscaled"]["collision"] and not s["scaled"]["collision"] and s["unscaled"]["collided_with"] == "side"
 
 
-def test_fig7_overtakes_without_collision_and_profiles_are_continuous(result):
-    rec = result["data"]["fig7"]
-    assert rec.success and not rec.crashed
-    assert F.min_bumper_gap(rec) > 0.5
+@pytest.mark.parametrize("name", ["fig7", "fig8"])
+def test_executed_profiles_are_continuous(result, name):
+    rec = result["data"][name]
+    assert not rec.crashed and F.min_bumper_gap(rec) > 0.5
     # the recorded acceleration is the env's finite difference of the speed (consistent data)
     np.testing.assert_allclose(rec.acceleration, np.diff(rec.ego[:, 3]) / F.DT, atol=1e-6)
+    assert len(rec.emergency) == len(rec.acceleration)
     jumps = F.continuity_jumps(rec)
     acc = np.concatenate([[0.0], rec.acceleration])
-    assert jumps["acceleration_mps2"] == pytest.approx(np.abs(np.diff(acc)).max())
-    for name, tol in F.CONTINUITY_TOLERANCE.items():
-        assert jumps[name] <= tol, f"{name}: max step change {jumps[name]:.3f} > {tol}"
-    # the time-scaled references are continuous too, across replans (eq. 13)
-    assert np.abs(np.diff(rec.planned["v"])).max() <= F.CONTINUITY_TOLERANCE["speed_mps"]
-    assert np.abs(np.diff(rec.planned["a"])).max() <= F.CONTINUITY_TOLERANCE["acceleration_mps2"]
+    if not rec.emergency.any():
+        assert jumps["acceleration_mps2"] == pytest.approx(np.abs(np.diff(acc)).max())
+    # per step |delta a| <= 0.413 m/s^2 (|jerk| <= 4.13 m/s^3) and a continuous yaw rate
+    for key, tol in F.CONTINUITY_TOLERANCE.items():
+        assert jumps[key] <= tol, f"{name} {key}: max step change {jumps[key]:.3f} > {tol}"
+    # the time-scaled references are continuous too, across replans (eq. 13 + the start jerk)
+    calm = ~(rec.emergency[1:] | rec.emergency[:-1])
+    assert np.abs(np.diff(rec.planned["v"]))[calm].max() <= F.CONTINUITY_TOLERANCE["speed_mps"]
+    assert np.abs(np.diff(rec.planned["a"]))[calm].max() <= F.CONTINUITY_TOLERANCE["acceleration_mps2"]
+
+
+def test_fig7_overtakes_and_returns(result):
+    rec = result["data"]["fig7"]
+    assert rec.success and not rec.crashed
     # the ego really leaves the lane (an overtake, not lane keeping) and comes back
     assert rec.ego[:, 1].min() < 1.0 and abs(rec.ego[-1, 1] - 4.0) < 1.0
 
 
-def test_continuity_jumps_detects_a_jump():
+def test_continuity_jumps_detects_a_jump_and_leaves_out_emergency_steps():
     t = np.arange(6) * F.DT
     ego = np.zeros((6, 4))
     ego[:, 3] = 10.0 + np.array([0.0, 0.1, 0.2, 0.3, 0.9, 1.0])
@@ -104,6 +113,9 @@ def test_continuity_jumps_detects_a_jump():
     assert j["speed_mps"] == pytest.approx(0.6)
     assert j["acceleration_mps2"] == pytest.approx(5.0)  # 1 -> 6 m/s^2
     assert j["yaw_rate_radps"] == pytest.approx(0.3)
+    rec.emergency = np.array([False, False, False, True, False])  # the 6 m/s^2 step was an emergency brake
+    j = F.continuity_jumps(rec)
+    assert j["acceleration_mps2"] == pytest.approx(1.0) and j["speed_mps"] == pytest.approx(0.1)
 
 
 @pytest.mark.parametrize("name", ["fig7", "fig8"])

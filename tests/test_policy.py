@@ -193,16 +193,31 @@ def _plan_log(env, planner, seed):
 ])
 def test_time_scaling_every_admissible_candidate_makes_the_same_choice(env_id, seed, grid):
     """The paper's search (time-scale all admissible candidates, then take the best-ranked feasible
-    one) and the early-stopping default choose the same plans; only the SCP count differs."""
+    one) and the early-stopping default choose the same candidate in every situation of an episode;
+    only the SCP count differs. Compared situation by situation (``evaluate_candidates``, a scratch
+    solver each): in closed loop two runs may part at an SCP round-off of ~1e-8 that a later
+    threshold amplifies, which would say nothing about the search."""
     env = gym.make(env_id)
     primitives = PrimitiveConfig(P=grid[0], Q=grid[1])
     lazy = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=primitives))
     full = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=primitives, time_scale_all=True))
-    plans_lazy, actions_lazy = _plan_log(env, lazy, seed)
-    plans_full, actions_full = _plan_log(env, full, seed)
-    assert plans_lazy == plans_full and any(kind == "overtake" for _, kind in plans_lazy)
-    np.testing.assert_allclose(actions_lazy, actions_full, atol=1e-6)
-    assert full.time_scalings > 3 * lazy.time_scalings
+    obs, _ = env.reset(seed=seed)
+    lazy.reset()
+    chosen, solved_lazy, solved_full = [], 0, 0
+    while True:
+        action, _ = lazy.predict(obs)
+        if lazy.last_info["replanned"]:
+            full.last_action = lazy.last_action.copy()  # the same ego state (its acceleration and steering)
+            a, b = lazy.evaluate_candidates(obs), full.evaluate_candidates(obs)
+            assert a.best_overtake == b.best_overtake
+            chosen.append(a.best_overtake)
+            solved_lazy += int((a.time_feasible >= 0).sum())
+            solved_full += int((b.time_feasible >= 0).sum())
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    assert any(c is not None for c in chosen) and lazy.last_info["plan_kind"] is not None
+    assert solved_full > 3 * solved_lazy
 
 
 def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch):
@@ -218,8 +233,9 @@ def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch)
     ev = planner.evaluate_candidates(obs)
     ranked = np.flatnonzero(ev.time_feasible >= 0)
     ranked = ranked[preference_order(ev.s_res[ranked])]
-    assert len(ranked) > 2 and ev.best_overtake == ranked[0] and (ev.time_feasible[ranked] == 1).all()
-    assert set(ev.profiles) == set(ranked.tolist())
+    assert set(ev.profiles) == set(ranked[ev.time_feasible[ranked] == 1].tolist())
+    ranked = ranked[ev.time_feasible[ranked] == 1]  # the feasible ones, in rank order
+    assert len(ranked) > 2 and ev.best_overtake == ranked[0]
     assert planner.time_scalings == 0 and planner.widenings == 0  # evaluate_candidates has no side effects
     original = CandidateTiming.profile
 
@@ -231,7 +247,7 @@ def test_infeasible_time_scaling_moves_to_the_next_ranked_candidate(monkeypatch)
     assert ev2.best_overtake == ranked[1] and ev2.time_feasible[ranked[0]] == 0
     lazy = HeuristicPerturbationPlanner(env)
     ev3 = lazy.evaluate_candidates(obs)
-    assert ev3.best_overtake == ranked[1] and (ev3.time_feasible >= 0).sum() == 2
+    assert ev3.best_overtake == ranked[1] and (ev3.time_feasible == 1).sum() == 1  # stopped at the first feasible
 
 
 @pytest.mark.slow

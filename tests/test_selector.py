@@ -89,8 +89,9 @@ def test_feasibility_rule_and_dataset_row_on_a_hand_built_scenario():
     assert row["front_speed"] == pytest.approx(6.0, abs=0.5) and ev.best_overtake is not None
     s = np.array([[row[f"s{j}"] for j in range(80)]])
     ok = np.array([[row[f"ok{j}"] for j in range(80)]])
-    # independent check of the rule: s_res >= 0.9 and s_res * v_nom >= v_front + 2.5
-    expect = (s >= 0.9) & (s * row["nominal_speed"] >= row["front_speed"] + 2.5)
+    # independent check of the rule: s_res >= 0.9 and s_res * v_nom >= v_front + 2.5, and a time scaling not infeasible
+    timed = np.array([[row[f"ts{j}"] for j in range(80)]])
+    expect = (s >= 0.9) & (s * row["nominal_speed"] >= row["front_speed"] + 2.5) & (timed != 0)
     assert np.array_equal(ok, expect) and ok.any()
     assert optimal_labels(s, ok, ClassLayout())[0] == (ev.best_overtake - 1) // 10 == row["best"] // 10
     # same rule as the planner's CandidateEvaluation on the public evaluate_candidates view

@@ -68,7 +68,7 @@ def test_fallback_deceleration_stops_the_closing_in_the_room_left():
     room = 15.0 - axes[0] - 1.0  # closing 10 m/s over 6.9 m: v^2 / (2 d) = 7.2 m/s^2 > the configured 3
     assert required_deceleration(scene, 0, axes, CFG, 10.0) == pytest.approx(10.0**2 / (2.0 * room))
     assert required_deceleration(scene, 0, axes, CFG, 6.0) == 6.0  # at most the action bound
-    far = Scene.from_traffic([[30.0, 0.0]], [5.0], ego_lateral=0.0, ego_speed=15.0)  # 2.3 m/s^2 would do
+    far = Scene.from_traffic([[40.0, 0.0]], [5.0], ego_lateral=0.0, ego_speed=15.0)  # 1.6 m/s^2 would do
     assert required_deceleration(far, 0, axes, CFG, 10.0) == CFG.extensions.fallback_deceleration
     assert required_deceleration(scene, None, axes, CFG, 6.0) == CFG.extensions.fallback_deceleration
     slow = Scene.from_traffic([[30.0, 0.0]], [20.0], ego_lateral=0.0, ego_speed=15.0)  # not closing
@@ -89,17 +89,35 @@ def test_candidate_timing_reaches_the_target_and_counts_solves():
     ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0)
     family = candidate_family(ego, 0.0, 4.0, 60.0, CFG.primitives)
     empty = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=12.0)
-    traj, creep = timing.profile(family, 0, 14.0, empty, 0.0)
+    traj, creep = timing.profile(family, 0, 14.0, empty, ego)
     assert not creep and timing.solves == 1 and traj.v[0] == pytest.approx(12.0, abs=1e-3) and traj.v[-1] > 13.0
     blocker = Scene.from_traffic([[8.0, 0.0]], [0.0], ego_lateral=0.0, ego_speed=12.0)  # standing car ahead
-    assert timing.profile(family, 0, 14.0, blocker, 0.0) is None  # verification rejects the plan
-    assert timing.profile(family, 0, float("nan"), empty, 0.0) is None
+    assert timing.profile(family, 0, 14.0, blocker, ego) is None  # verification rejects the plan
+    assert timing.profile(family, 0, float("nan"), empty, ego) is None
     crawl = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=1.0)
-    slow_family = candidate_family(EgoState(x=0.0, y=0.0, heading=0.0, speed=1.0), 0.0, 4.0, 60.0, CFG.primitives)
-    assert timing.profile(slow_family, 0, 8.0, crawl, 0.0)[1]  # rule creep: the start-up profile
+    slow_ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=1.0)
+    slow_family = candidate_family(slow_ego, 0.0, 4.0, 60.0, CFG.primitives)
+    start_up, creep = timing.profile(slow_family, 0, 8.0, crawl, slow_ego)
+    assert creep  # rule creep: the start-up profile, jerk-limited
+    jerk = np.diff(start_up.a) / np.diff(start_up.t)
+    assert np.abs(jerk).max() <= CFG.extensions.fallback_jerk + 1e-9 and start_up.a.max() > 1.0
     no_creep = CandidateTiming(CFG.with_rules({"creep": False}), ellipse_semi_axes(0.0, 0.0))
-    result = no_creep.profile(slow_family, 0, 8.0, crawl, 0.0)
+    result = no_creep.profile(slow_family, 0, 8.0, crawl, slow_ego)
     assert result is None or not result[1]
+
+
+def test_a_stitched_start_joins_the_previous_plan_with_its_jerk():
+    timing = CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0))
+    ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0, acceleration=0.8)
+    family = candidate_family(ego, 0.0, 4.0, 60.0, CFG.primitives)
+    empty = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=12.0)
+    traj, _ = timing.profile(family, 0, 14.0, empty, ego, start_jerk=-1.0)
+    free, _ = timing.profile(family, 0, 14.0, empty, ego)
+    assert traj.a[0] == pytest.approx(0.8, abs=1e-3) and free.a[0] == pytest.approx(0.8, abs=1e-3)  # eq. (13)
+    assert not np.allclose(traj.a, free.a)  # the start jerk reached the SCP (its value: test_time_scaling_jerk)
+    for plan in (traj, free):
+        jerk = np.diff(plan.a) / np.diff(plan.t)
+        assert np.abs(jerk).max() <= 1.25 * CFG.limits.jerk_max  # the jerk bound, on the output samples
 
 
 def test_search_tiers_of_a_plain_callable_and_of_the_svm():

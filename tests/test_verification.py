@@ -212,14 +212,16 @@ def test_bad_inputs_raise_value_error() -> None:
             oriented_plan_conflict(plan, args.pop("traffic_position"), args.pop("traffic_velocity"), **args)
 
 
-def test_planner_config_switches_default_to_today() -> None:
+def test_planner_config_smoothness_switches() -> None:
     from planners.config import ExtensionConfig, PlannerConfig
 
-    default = PlannerConfig()
-    assert default.extensions.verification == "ellipse" and default.extensions.stitching is False
-    assert default.limits.jerk_max is None and default.time_scaling.project_start_state is False
-    on = PlannerConfig.from_dict({"extensions": {"verification": "oriented", "stitching": True},
-                                  "limits": {"jerk_max": 4.0}, "time_scaling": {"project_start_state": True}})
+    default = PlannerConfig()  # the comfort defaults: stitching, the jerk bound, the start-state projection
+    assert default.extensions.stitching is True and default.limits.jerk_max is not None
+    assert default.time_scaling.project_start_state is True and default.limits.ax_max <= 2.4  # nuPlan's bound
+    off = PlannerConfig.from_dict({"extensions": {"verification": "ellipse", "stitching": False},
+                                   "limits": {"jerk_max": None}, "time_scaling": {"project_start_state": False}})
+    assert (off.extensions.stitching, off.limits.jerk_max, off.time_scaling.project_start_state) == (False, None, False)
+    on = PlannerConfig.from_dict({"extensions": {"verification": "oriented"}, "limits": {"jerk_max": 4.0}})
     assert (on.extensions.verification, on.extensions.stitching, on.limits.jerk_max) == ("oriented", True, 4.0)
     with pytest.raises(ValueError, match="verification"):
         ExtensionConfig(verification="box")
