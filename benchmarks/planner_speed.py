@@ -431,7 +431,8 @@ def compare_baseline(problems: Sequence[TimeScalingProblem], baseline: Any, coun
     """The current SCP against ``baseline`` (:func:`load_baseline`) on up to ``count`` recorded
     problems that reached a QP (spread evenly), solved alternately ``repeats`` times each
     (per-problem median CPU): CPU median/p99/mean of both and their ratios, the traversal-time
-    difference where both are feasible, and the outcomes."""
+    difference where both are feasible, the outcomes, and where both converged on a problem
+    comparable with toppra (as :func:`compare_with_toppra`), both gaps to toppra's optimal time."""
     from collections import Counter
 
     from planners.time_scaling import TimeScaler
@@ -446,6 +447,7 @@ def compare_baseline(problems: Sequence[TimeScalingProblem], baseline: Any, coun
     times: dict[str, list[float]] = {"current": [], "baseline": []}
     feasible: dict[str, list[bool]] = {"current": [], "baseline": []}
     statuses: dict[str, Counter] = {"current": Counter(), "baseline": Counter()}
+    gaps: dict[str, list[float]] = {"current": [], "baseline": []}
     for p in picked:
         key = (id(p.config), p.limits)
         if key not in scalers:
@@ -464,6 +466,11 @@ def compare_baseline(problems: Sequence[TimeScalingProblem], baseline: Any, coun
             times[name].append(float(r.traversal_time))
             feasible[name].append(bool(r.success or r.feasible))
             statuses[name][str(r.status)] += 1
+        if p.candidate is not None and res.success and bres.success and p.v0 <= p.v_cap * (1 + 1e-9):
+            t_ref = _toppra_solver(p, TOPPRA_FINE_GRID)()  # both time-optimal problems: gap to toppra
+            if t_ref:
+                gaps["current"].append(res.traversal_time / t_ref - 1.0)
+                gaps["baseline"].append(bres.traversal_time / t_ref - 1.0)
     both = np.array(feasible["current"]) & np.array(feasible["baseline"])
     rel = np.array(times["current"])[both] / np.array(times["baseline"])[both] - 1.0
     cur, base_cpu = summary(cpu["current"]), summary(cpu["baseline"])
@@ -473,6 +480,7 @@ def compare_baseline(problems: Sequence[TimeScalingProblem], baseline: Any, coun
             "mean_ratio": _ratio(cur["mean_ms"], base_cpu["mean_ms"]),
             "feasible": {k: int(sum(v)) for k, v in feasible.items()},
             "status": {k: dict(v) for k, v in statuses.items()},
+            "toppra_gap_pct": {k: _gap_pct(v) for k, v in gaps.items()}, "toppra_gap_n": len(gaps["current"]),
             "traversal_rel_diff": {"both_feasible": int(both.sum()),
                                    **({k: float(f(rel)) for k, f in (("median", np.median), ("min", np.min),
                                                                      ("max", np.max))} if rel.size else {})}}
@@ -882,6 +890,7 @@ def _baseline_lines(b: dict[str, Any]) -> str:
     if not b["compared"]:
         return head
     c, o, d = b["current_cpu"], b["baseline_cpu"], b["traversal_rel_diff"]
+    gc, gb = b["toppra_gap_pct"]["current"], b["toppra_gap_pct"]["baseline"]
     return (f"{head}, solved alternately\n  CPU median/p99/mean: current {_fmt(c['median_ms'])}/{_fmt(c['p99_ms'])}/"
             f"{_fmt(c['mean_ms'])} ms, baseline {_fmt(o['median_ms'])}/{_fmt(o['p99_ms'])}/{_fmt(o['mean_ms'])} ms "
             f"-> ratio {_fmt(b['median_ratio'])}x (median), {_fmt(b['p99_ratio'])}x (p99), "
@@ -889,7 +898,11 @@ def _baseline_lines(b: dict[str, Any]) -> str:
             f"{b['feasible']['baseline']}; traversal time current / baseline - 1 where both are feasible "
             f"({d['both_feasible']}): median {_fmt(d.get('median', math.nan), 5)}, range "
             f"{_fmt(d.get('min', math.nan), 4)}..{_fmt(d.get('max', math.nan), 4)}\n"
-            f"  status: current {b['status']['current']}, baseline {b['status']['baseline']}")
+            f"  status: current {b['status']['current']}, baseline {b['status']['baseline']}\n"
+            f"  traversal time vs toppra ({TOPPRA_FINE_GRID} intervals) where both converged on a comparable "
+            f"problem ({b['toppra_gap_n']}): current median {_fmt(gc['median'])} %, range {_fmt(gc['min'])}.."
+            f"{_fmt(gc['max'])} %; baseline median {_fmt(gb['median'])} %, range {_fmt(gb['min'])}.."
+            f"{_fmt(gb['max'])} %")
 
 
 def _profile_lines(p: dict[str, Any]) -> str:

@@ -988,7 +988,7 @@ class TimeScaler:
              speed_bound: float, limits: TimeScalingLimits) -> TimeScalingResult:
         """SCP loop from the eq.-(13)-consistent initial coefficients ``w`` (see class docstring):
         one QP per iteration (:meth:`_write_qp`, :meth:`_solve_qp`), a line search on the exact
-        merit (:meth:`_line_search`) and the trust-region update (:meth:`_accept`)."""
+        merit (:meth:`_line_search`) and the trust-region update (:meth:`_iterate`)."""
         cfg = self.config
         phi, viol = self._merit(w, geo)
         if not math.isfinite(phi):
