@@ -404,7 +404,9 @@ def test_traversal_time_within_5_percent_of_toppra(scaler: TimeScaler) -> None:
     eqs. (14)/(15) as joint-acceleration bounds on (x, y, theta), same start speed, free end.
     Differences: the SCP also imposes a(0) = a0 = 0 (toppra cannot), enforces the bounds at 50
     grid points with a 0.5% margin (toppra: 1001), and restricts udot to exp(degree-31
-    polynomial). Measured on this suite (24 feasible of 30): gap 0.41-1.86%, median 0.85%."""
+    polynomial). Measured on this suite (24 feasible of 30): gap 0.41-1.86%, median 0.85% (the
+    solver before the QP warm start of issue 20) and 0.41-1.86%, median 0.84% (with it). Issue 20
+    asks for a solve within 2 % of toppra's optimal time: checked at the median."""
     gaps = []
     for case in make_suite():
         _, _, res = solve_case(scaler, case)
@@ -417,6 +419,7 @@ def test_traversal_time_within_5_percent_of_toppra(scaler: TimeScaler) -> None:
     gaps = np.array(gaps)
     assert gaps.size >= 20
     assert gaps.max() <= 0.05, gaps
+    assert np.median(gaps) <= 0.02, gaps
     # toppra is time-optimal on a finer grid: the SCP cannot be noticeably faster.
     assert gaps.min() >= -0.01, gaps
 
