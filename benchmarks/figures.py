@@ -80,11 +80,13 @@ PLAN_COLOR = (220, 30, 30)
 """RGB of the planned trajectory drawn on the video frames."""
 
 OVERTAKE_SCENARIO: dict = {
-    "ego": {"lane": 1, "x": 60.0, "speed": 13.0},
-    "vehicles": [{"lane": 1, "x": 95.0, "speed": 5.0}, {"lane": 0, "x": 105.0, "speed": 8.0}],
+    "ego": {"lane": 1, "x": 60.0, "speed": 14.0},
+    "vehicles": [{"lane": 1, "x": 95.0, "speed": 5.0}, {"lane": 0, "x": 100.0, "speed": 7.0}],
 }
-"""Fig. 7/9/10/1: ego 13 m/s, front vehicle 30 m ahead at 5 m/s, side vehicle in the passing lane
-10 m ahead of the front vehicle at 8 m/s (an s = 1 pass runs into it)."""
+"""Fig. 7/9/10/1: ego 14 m/s, front vehicle 35 m ahead at 5 m/s, side vehicle in the passing lane
+5 m ahead of the front vehicle at 7 m/s (an s = 1 pass runs into it). Before the comfort bounds the
+ego started at 13 m/s with the side vehicle 10 m ahead at 8 m/s; the jerk-limited s = 1 profile no
+longer reaches that one."""
 SLOWDOWN_SCENARIO: dict = {
     "ego": {"lane": 1, "x": 60.0, "speed": 14.0},
     "vehicles": [{"lane": 1, "x": 85.0, "speed": 5.0}, {"lane": 0, "x": 100.0, "speed": 6.5}],

@@ -102,17 +102,25 @@ class ExtensionConfig:
     stitching: bool = True  # a replan starts from the previous plan's state at the current time (eq. 13 + start jerk)
     stitching_position_tolerance: float = 0.5  # [m] ... when the tracked position is this close to the plan's
     stitching_speed_tolerance: float = 0.5  # [m/s] ... and the tracked speed this close; else the measured state
-    fallback_jerk: float | None = 2.5  # [m/s^3] SLOW-DOWN braking and the creep start-up change their acceleration
+    stitching_heading_tolerance: float = 0.2  # [rad] ... and the course this close (a plan from near standstill
+    # may turn sharply along a path of a few cm)
+    fallback_jerk: float | None = 2.0  # [m/s^3] SLOW-DOWN braking and the creep start-up change their acceleration
     # at most this fast (None: at once)
-    comfort_deceleration: float = 4.0  # [m/s^2] braking beyond this (nuPlan's comfort bound is 4.05) is an emergency:
+    comfort_deceleration: float = 3.5  # [m/s^2] braking beyond this (nuPlan's comfort bound is 4.05) is an emergency:
     # at once, jerk unlimited, counted in emergency_steps
     verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
+    replan_admm_budget: int | None = 2000  # anytime bound of one replan: ADMM iterations of all its SCP solves;
+    # once spent, the remaining candidates count as infeasible (counted in budget_exhausted); None: unbounded
 
     def __post_init__(self) -> None:
         if not isinstance(self.stitching, bool):
             raise TypeError(f"ExtensionConfig.stitching must be a bool, got {self.stitching!r}")
         if self.fallback_jerk is not None:
             _check_ranges(self, (("fallback_jerk", 0.1, 1000.0),))
+        budget = self.replan_admm_budget
+        if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int) or not 1 <= budget <= 10**7):
+            raise ValueError(f"ExtensionConfig.replan_admm_budget must be None or an integer in [1, 10000000], "
+                             f"got {budget!r}")
         if self.verification not in VERIFICATION_MODES:
             raise ValueError(f"ExtensionConfig.verification must be one of {VERIFICATION_MODES}, "
                              f"got {self.verification!r}")
@@ -131,6 +139,7 @@ class ExtensionConfig:
                 ("slot_horizon", 0.0, math.inf),
                 ("stitching_position_tolerance", 0.0, 10.0),
                 ("stitching_speed_tolerance", 0.0, 10.0),
+                ("stitching_heading_tolerance", 0.0, math.pi),
                 ("follow_time_headway", 0.0, 10.0),
                 ("follow_relaxation", 0.1, 60.0),
                 ("creep_speed", 0.0, 10.0),
@@ -158,7 +167,7 @@ class PlannerConfig:
         default_factory=lambda: TimeScalingConfig(project_start_state=True)
     )  # l, SCP settings (III-E); a start state outside eqs. (14)/(15) is projected onto them
     limits: TimeScalingLimits = field(
-        default_factory=lambda: TimeScalingLimits(v_max=20.0, ax_max=2.0, ay_max=2.5, alpha_max=1.0, jerk_max=2.5)
+        default_factory=lambda: TimeScalingLimits(v_max=20.0, ax_max=2.0, ay_max=2.5, alpha_max=1.0, jerk_max=2.0)
     )  # eq. (14) within nuPlan's comfort bounds, plus the jerk bound (an extension)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     assessment: AssessmentConfig = field(default_factory=AssessmentConfig)  # II-B 1)

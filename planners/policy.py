@@ -219,6 +219,7 @@ class PaperPlanner:
                 "stitched": self.stitched,
                 "emergency_steps": self.emergency_steps,
                 "time_scalings": self.time_scalings,
+                "budget_exhausted": self.timing.budget_exhausted,
                 "plan_kind": None if self.plan is None else self.plan.kind,
             }
         )
@@ -251,6 +252,7 @@ class PaperPlanner:
     def _start_state(self, scene: Scene, t_old: float, x_old: float) -> tuple[EgoState, float | None]:
         """Where a replan at this step starts (eq. 13 and its start-jerk extension): the previous
         plan's state at its time ``t_old`` when the ego tracks it within the stitching tolerances
+        (position, speed, course)
         (:func:`planners.time_scaling.stitched_start`; ``x_old`` = the dead-reckoned ego x in that
         plan's frame), else the measured state with a free start jerk; in the new frame (x = 0 at the ego)."""
         ext, measured = self.config.extensions, self._ego_state(scene)
@@ -258,7 +260,7 @@ class PaperPlanner:
             return measured, None
         start, jerk = stitched_start(self.plan.trajectory, t_old, replace(measured, x=x_old),
                                      ext.stitching_position_tolerance, ext.stitching_speed_tolerance)
-        if jerk is None:
+        if jerk is None or abs(start.heading - measured.heading) > ext.stitching_heading_tolerance:
             return measured, None
         self.stitched += 1
         return replace(start, x=start.x - x_old, speed=max(start.speed, 0.1)), jerk
@@ -296,6 +298,7 @@ class PaperPlanner:
         """One replan: the paper's pipeline (Fig. 2, Fig. 6) as numbered stages."""
         cfg = self.config
         self.replans += 1
+        self.timing.new_replan()
         self.start, self.start_jerk = self._start_state(scene, self.plan_time, self.x)
         self.x, self.plan_time = 0.0, 0.0
         running = self.broker.state is BrokerState.RUN_OVERTAKE

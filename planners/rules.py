@@ -75,16 +75,25 @@ def fallback_lane(scene: Scene, home_lane: int | None, config: PlannerConfig) ->
     centre [m] it steers to: one lane from the ego's towards the home lane (never across a lane it
     has not checked), or the ego's own lane while a vehicle is alongside in that next lane (it
     brakes behind it first); part-way into a lane with a vehicle alongside there, back to the lane
-    it came from unless a vehicle is alongside there as well. Off: the home lane's centre (the
-    ego's own lane before a home lane is known).
+    it came from unless a vehicle is alongside there as well. Never held in (or back to) a lane with
+    oncoming traffic ahead (a two-way road): there it steers on towards home, behind the vehicle
+    alongside when that vehicle is ahead of the ego's front bumper (the fallback brakes for it as
+    its leader). Off: the home lane's centre (the ego's own lane before a home lane is known).
     """
     margin = config.extensions.pass_margin
     here = scene.ego_lane
     home = here if home_lane is None else home_lane
+
+    def oncoming_ahead(lane: int) -> bool:
+        lane_traffic = scene.in_lane(LANE_WIDTH * lane) & (scene.velocity[:, 0] < 0.0)
+        return bool((lane_traffic & (scene.position[:, 0] > -VEHICLE_LENGTH)).any())
+
     # Which lane is next towards home, and is a vehicle alongside there?
     target = here + int(np.sign(home - here))
     if target != here and scene.alongside(target, margin).any():
-        target = here
+        beside = scene.alongside(target, margin)
+        merge_behind = oncoming_ahead(here) and float(scene.position[beside, 0].min()) > VEHICLE_LENGTH + 0.5
+        target = target if merge_behind else here
     # Is the ego part-way into its lane, from a lane where nobody is alongside?
     offset = scene.ego_lateral - LANE_WIDTH * here
     came_from = here + int(np.sign(offset))
@@ -94,6 +103,7 @@ def fallback_lane(scene: Scene, home_lane: int | None, config: PlannerConfig) ->
         and part_way
         and scene.alongside(here, margin).any()
         and not scene.alongside(came_from, margin).any()
+        and not oncoming_ahead(came_from)
     ):
         target = came_from
     return LANE_WIDTH * float(target)
@@ -205,14 +215,16 @@ def drop_back_speed(scene: Scene, front: int | None, config: PlannerConfig) -> f
     it has passed its vehicle ``front`` (e.g. oncoming traffic on a two-way road): the lane keeping
     that merges back is driven at the VO's speed, which settles at the overtaken vehicle's own
     speed once the ego is beside or just behind it, so the ego stays half in the passing lane for
-    as long as the vehicle stays there. Returns a speed cap [m/s]: following ``front`` at the
-    SLOW-DOWN follow distance (:func:`planners.fallback.gap_follow_speed` on the bumper gap along
-    the road, negative while alongside), so the ego drops back behind it and merges into the gap.
-    Off: infinite (no cap)."""
+    as long as the vehicle stays there. Returns a speed cap [m/s]: ``front``'s speed plus the error
+    of the bumper gap along the road (negative while alongside) to ``pass_margin`` over
+    ``follow_relaxation``, never negative: the ego drops back until it has a merging gap behind it
+    (not the SLOW-DOWN follow distance: crawling makes the merge, whose lateral progress is along
+    the path, too slow). Off: infinite (no cap)."""
     if front is None or not config.rules.drop_back:
         return float("inf")
+    ext = config.extensions
     gap = float(scene.position[front, 0]) - VEHICLE_LENGTH
-    return gap_follow_speed(gap, float(scene.velocity[front, 0]), config)
+    return max(float(scene.velocity[front, 0]) + (gap - ext.pass_margin) / ext.follow_relaxation, 0.0)
 
 
 def follower_speed(scene: Scene, lanes: np.ndarray, leader: int | None, config: PlannerConfig) -> float:

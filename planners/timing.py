@@ -8,12 +8,14 @@ started between solves; rebuilt per episode, see ``PaperPlanner.reset``) and the
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from planners.config import PlannerConfig
 from planners.evaluation import Profile
 from planners.fallback import braking_trajectory
-from planners.primitives import CandidateSet
+from planners.primitives import OVERTAKE, CandidateSet
 from planners.rules import creep_start
 from planners.scene import Scene
 from planners.time_scaling import TimeScaler
@@ -38,6 +40,17 @@ class CandidateTiming:
         self.check_axes = PLAN_CHECK_SHRINK * np.asarray(semi_axes)
         self.u_out = np.linspace(0.0, 1.0, config.trajectory_samples)
         self.solves = 0  # SCP solves (eqs. 8-15)
+        self.budget_exhausted = 0  # replans whose ADMM budget ran out before the search ended
+        self.admm_left: int | None = None
+        self.new_replan()
+
+    def new_replan(self) -> None:
+        """Start a replan: its ADMM budget (``replan_admm_budget``) is whole again. The paper's search
+        (``time_scale_all``, Table I's heuristic perturbation) time-scales every admissible
+        candidate, so it has none."""
+        cfg = self.config
+        self.admm_left = None if cfg.time_scale_all else cfg.extensions.replan_admm_budget
+        self._exhausted = False
 
     def start_acceleration(self, last_acceleration: float) -> float:
         """a0 of eq. (13): the last commanded acceleration within the bounds of eq. (14)."""
@@ -50,10 +63,11 @@ class CandidateTiming:
         (speed and acceleration of eq. 13; ``start_jerk`` its extension, see
         :func:`planners.time_scaling.stitched_start`), or the start-up creep profile near
         standstill (flag True): None when the SCP fails or the timed plan fails verification
-        (:meth:`verified`). A stitched start the SCP cannot meet is retried with a free start jerk."""
+        (:meth:`verified`)."""
         cfg = self.config
         v0 = max(start.speed, 0.1)
         a0 = self.start_acceleration(start.acceleration)
+        whole = bool(family.kind[j] == OVERTAKE)
         if not v_target > 0.05:  # also NaN: nothing to time-scale
             return None
         if start.acceleration < -cfg.limits.ax_max - EASE_TOLERANCE and cfg.extensions.fallback_jerk is not None:
@@ -62,19 +76,23 @@ class CandidateTiming:
             path_xy = family.subset([j]).derivatives(self.u_out, 0)[0][0]
             traj = braking_trajectory(path_xy, v0, float(start.acceleration), cfg.limits.ax_max, v_target,
                                       cfg.extensions.fallback_jerk)
-            return (traj, False) if self.verified(traj, scene) else None
+            return (traj, False) if self.verified(traj, scene, whole) else None
         if cfg.rules.creep and creep_start(scene.ego_speed, v0, v_target, cfg):
             path_xy = family.subset([j]).derivatives(self.u_out, 0)[0][0]
             traj = braking_trajectory(path_xy, v0, a0, cfg.extensions.creep_acceleration, v_target,
                                       cfg.extensions.fallback_jerk)
-            if self.verified(traj, scene):
+            if self.verified(traj, scene, whole):
                 return traj, True
+        if self.admm_left is not None and self.admm_left <= 0:  # anytime bound: this replan's budget is spent
+            self.budget_exhausted += int(not self._exhausted)
+            self._exhausted = True
+            return None
         path = [a[0] for a in family.subset([j]).derivatives(self.scaler.u_grid, 3)]
         self.solves += 1
-        result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target, start_jerk=start_jerk)
-        if start_jerk is not None and not (result.success or result.feasible):
-            self.solves += 1
-            result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target)
+        budget = None if self.admm_left is None else min(self.admm_left, self.scaler.config.admm_budget)
+        result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target, start_jerk=start_jerk, admm_budget=budget)
+        if self.admm_left is not None:
+            self.admm_left -= result.admm_iterations
         if not (result.success or result.feasible):
             return None
         out_path = [a[0] for a in family.subset([j]).derivatives(self.u_out, 2)]
@@ -82,15 +100,18 @@ class CandidateTiming:
             traj = result.trajectory(self.u_out, out_path)
         except ValueError:  # degenerate profile (e.g. udot underflow)
             return None
-        return (traj, False) if self.verified(traj, scene) else None
+        return (traj, False) if self.verified(traj, scene, whole) else None
 
-    def verified(self, traj: TimedTrajectory, scene: Scene) -> bool:
+    def verified(self, traj: TimedTrajectory, scene: Scene, whole: bool = True) -> bool:
         """Stage 5: the timed plan against the constant-velocity prediction of every observed vehicle
         (:attr:`planners.config.ExtensionConfig.verification`): the shrunk VO ellipse over
         ``plan_check_horizon`` ("ellipse"), or the env's oriented footprints inflated by
-        ``k_sigma`` x the perception noise over the plan's whole duration ("oriented")."""
+        ``k_sigma`` x the perception noise ("oriented") over the plan's whole duration (``whole``:
+        an overtaking plan) or over ``plan_check_horizon`` (lane keeping, which the VO judges on
+        its preview only and every replan revisits)."""
         ext = self.config.extensions
         if ext.verification == "oriented":
+            horizon = math.inf if whole else ext.plan_check_horizon
             return not oriented_trajectory_collides(traj, scene.position, scene.velocity, self.position_sigma,
-                                                    self.config.vo.k_sigma)
+                                                    self.config.vo.k_sigma, horizon)
         return not trajectory_collides(traj, scene.position, scene.velocity, self.check_axes, ext.plan_check_horizon)

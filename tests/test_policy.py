@@ -9,6 +9,7 @@ import pytest
 import overtake_env  # noqa: F401
 from planners import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
 from planners.behaviour import BrokerState
+from planners.config import ExtensionConfig
 from planners.primitives import PrimitiveConfig
 from planners.time_scaling import TimeScalingLimits
 
@@ -199,7 +200,8 @@ def test_time_scaling_every_admissible_candidate_makes_the_same_choice(env_id, s
     threshold amplifies, which would say nothing about the search."""
     env = gym.make(env_id)
     primitives = PrimitiveConfig(P=grid[0], Q=grid[1])
-    lazy = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=primitives))
+    unbounded = ExtensionConfig(replan_admm_budget=None)  # the anytime bound may stop the default search early
+    lazy = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=primitives, extensions=unbounded))
     full = HeuristicPerturbationPlanner(env, config=PlannerConfig(primitives=primitives, time_scale_all=True))
     obs, _ = env.reset(seed=seed)
     lazy.reset()

@@ -106,6 +106,26 @@ def test_candidate_timing_reaches_the_target_and_counts_solves():
     assert result is None or not result[1]
 
 
+def test_the_replan_admm_budget_is_an_anytime_bound_counted_when_spent():
+    cfg = PlannerConfig.from_dict({"extensions": {"replan_admm_budget": 30}})
+    timing = CandidateTiming(cfg, ellipse_semi_axes(0.0, 0.0))
+    ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0)
+    family = candidate_family(ego, 0.0, 4.0, 60.0, cfg.primitives)
+    empty = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=12.0)
+    timing.profile(family, 0, 14.0, empty, ego)  # one solve, its QPs capped at the 30 iterations left
+    assert timing.solves == 1 and timing.admm_left <= 0
+    assert timing.profile(family, 3, 14.0, empty, ego) is None and timing.solves == 1  # spent: no solve
+    assert timing.profile(family, 4, 14.0, empty, ego) is None and timing.budget_exhausted == 1  # once a replan
+    timing.new_replan()
+    assert timing.admm_left == 30
+    timing.profile(family, 0, 14.0, empty, ego)
+    assert timing.solves == 2
+    paper = CandidateTiming(PlannerConfig(time_scale_all=True), ellipse_semi_axes(0.0, 0.0))
+    assert paper.admm_left is None  # the paper's search (Table I) time-scales every admissible candidate
+    with pytest.raises(ValueError, match="replan_admm_budget"):
+        PlannerConfig.from_dict({"extensions": {"replan_admm_budget": 0}})
+
+
 def test_a_stitched_start_joins_the_previous_plan_with_its_jerk():
     timing = CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0))
     ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0, acceleration=0.8)
