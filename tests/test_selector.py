@@ -291,11 +291,16 @@ def test_a_pickled_model_file_is_refused_without_running_it(tmp_path, container)
 def test_shipped_npz_model_predicts_as_the_joblib_model_it_was_converted_from():
     """tests/data/svm_selector_reference.npz holds the decision values, rankings and predictions of the
     former pickled model (svm_selector.joblib) on 200 inputs (150 seen by the planner, 50 random): the
-    shipped .npz has the same numbers, so the same predictions."""
+    .npz converted from it has the same numbers, so the same predictions. A model trained since is
+    written as .npz directly (its sklearn equivalence: the test of the arrays against the pipeline's
+    decision_function above), so the check applies to the converted model only."""
     from pathlib import Path
 
+    selector = SvmPrimitiveSelector.load()
+    if "converted" not in selector.metadata:
+        pytest.skip("the shipped model was trained as .npz, not converted from the joblib reference")
     ref = np.load(Path(__file__).parent / "data" / "svm_selector_reference.npz", allow_pickle=False)
-    model = SvmPrimitiveSelector.load().model
+    model = selector.model
     np.testing.assert_array_equal(model.pairwise_decision(ref["inputs"]), ref["decision"])
     np.testing.assert_array_equal(model.ranking(ref["inputs"]), ref["ranking"])
     np.testing.assert_array_equal(model.predict(ref["inputs"]), ref["predict"])
