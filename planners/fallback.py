@@ -184,14 +184,14 @@ def slow_down_profile(path_xy: np.ndarray, scene: Scene, leader: int | None, v0:
     (the constant-velocity prediction, oriented footprints inflated by ``k_sigma`` x
     ``position_sigma``, :func:`planners.verification.oriented_plan_conflict`) and braking at once at
     the rate that stops the closing (up to ``max_braking``) meets it later or not at all; that
-    profile is then the emergency brake (True)."""
+    profile is then the emergency brake (True). With ``fallback_jerk`` None the brake is at once, at
+    the rate the leader needs (up to ``max_braking``), an emergency when beyond comfort."""
     ext = config.extensions
     jerk = ext.fallback_jerk
     need = required_deceleration(scene, leader, semi_axes, config, max_braking, jerk, a0)
-    decel = min(need, ext.comfort_deceleration)
-    comfortable = braking_trajectory(path_xy, v0, a0, decel, v_end, jerk)
     if jerk is None:
-        return comfortable, False
+        return braking_trajectory(path_xy, v0, a0, need, v_end), need > ext.comfort_deceleration
+    comfortable = braking_trajectory(path_xy, v0, a0, min(need, ext.comfort_deceleration), v_end, jerk)
     ahead = (scene.position[:, 0] > 0.0) & (scene.velocity[:, 0] > 0.0)
     if not ahead.any():
         return comfortable, False

@@ -29,7 +29,6 @@ EASE_TOLERANCE = 0.05
 profile (:meth:`CandidateTiming.profile`) instead of being projected onto them in one step."""
 
 
-
 class CandidateTiming:
     """Time-scales and verifies single candidates (stages 4-5); counts the SCP solves."""
 
@@ -73,13 +72,11 @@ class CandidateTiming:
         if start.acceleration < -cfg.limits.ax_max - EASE_TOLERANCE and cfg.extensions.fallback_jerk is not None:
             # Braking harder than eq. (14) admits (a fallback at up to comfort_deceleration): easing the
             # acceleration into the bounds at the fallback's jerk, not by a step to -ax_max.
-            path_xy = family.subset([j]).derivatives(self.u_out, 0)[0][0]
-            traj = braking_trajectory(path_xy, v0, float(start.acceleration), cfg.limits.ax_max, v_target,
-                                      cfg.extensions.fallback_jerk)
+            traj = braking_trajectory(self._path_xy(family, j), v0, float(start.acceleration), cfg.limits.ax_max,
+                                      v_target, cfg.extensions.fallback_jerk)
             return (traj, False) if self.verified(traj, scene, whole) else None
         if cfg.rules.creep and creep_start(scene.ego_speed, v0, v_target, cfg):
-            path_xy = family.subset([j]).derivatives(self.u_out, 0)[0][0]
-            traj = braking_trajectory(path_xy, v0, a0, cfg.extensions.creep_acceleration, v_target,
+            traj = braking_trajectory(self._path_xy(family, j), v0, a0, cfg.extensions.creep_acceleration, v_target,
                                       cfg.extensions.fallback_jerk)
             if self.verified(traj, scene, whole):
                 return traj, True
@@ -101,6 +98,10 @@ class CandidateTiming:
         except ValueError:  # degenerate profile (e.g. udot underflow)
             return None
         return (traj, False) if self.verified(traj, scene, whole) else None
+
+    def _path_xy(self, family: CandidateSet, j: int) -> np.ndarray:
+        """Candidate ``j``'s path points (k, 2) at the output samples ``u_out``."""
+        return family.subset([j]).derivatives(self.u_out, 0)[0][0]
 
     def verified(self, traj: TimedTrajectory, scene: Scene, whole: bool = True) -> bool:
         """Stage 5: the timed plan against the constant-velocity prediction of every observed vehicle

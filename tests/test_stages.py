@@ -154,3 +154,17 @@ def test_search_tiers_of_a_plain_callable_and_of_the_svm():
     label, tiers = search_tiers(planner.selector, paper, family, 0.5)
     assert 0 <= label <= planner.selector.layout.none_label and len(tiers) == 3 and len(tiers[-1]) == 80
     assert search_tiers(planner.selector, paper, family, 0.5)[0] == label  # stateless: same input, same tiers
+
+
+def test_slow_down_without_a_jerk_limit_brakes_at_the_needed_rate_and_flags_it():
+    from planners.fallback import slow_down_profile
+
+    cfg = PlannerConfig.from_dict({"extensions": {"fallback_jerk": None}})
+    axes = ellipse_semi_axes(0.0, 0.0)
+    path = np.stack([np.linspace(0.0, 80.0, 401), np.zeros(401)], axis=1)
+    close = Scene.from_traffic([[15.0, 0.0]], [5.0], ego_lateral=0.0, ego_speed=15.0)  # needs 7.2 m/s^2
+    traj, emergency = slow_down_profile(path, close, 0, 15.0, 0.0, 0.0, axes, 0.0, cfg, 10.0)
+    assert emergency and traj.a[0] == pytest.approx(-required_deceleration(close, 0, axes, cfg, 10.0))
+    far = Scene.from_traffic([[40.0, 0.0]], [5.0], ego_lateral=0.0, ego_speed=15.0)
+    traj, emergency = slow_down_profile(path, far, 0, 15.0, 0.0, 0.0, axes, 0.0, cfg, 10.0)
+    assert not emergency and traj.a[0] == pytest.approx(-cfg.extensions.fallback_deceleration)
