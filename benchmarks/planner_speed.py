@@ -234,6 +234,8 @@ class TimeScalingProblem:
     iterations: int = 0
     start_jerk: float | None = None  # the start jerk of the stitched start (None: free)
     capped: bool = False  # stopped by the SCP's iteration cap or ADMM budget (TimeScalingResult.capped)
+    initial_speed: Any = None  # the solve's initial speed guess (arc, speed), None: none given
+    warm_started: bool = False  # the SCP started from that guess (TimeScalingResult.warm_started)
 
     @property
     def v_cap(self) -> float:
@@ -269,7 +271,10 @@ class _Recorder:
             math.nan if result is None else float(result.traversal_time),
             "" if result is None else str(result.status), 0 if result is None else int(result.iterations),
             None if bound.get("start_jerk") is None else float(bound["start_jerk"]),
-            bool(getattr(result, "capped", False))))
+            bool(getattr(result, "capped", False)),
+            None if bound.get("initial_speed") is None
+            else tuple(np.array(a, dtype=float) for a in bound["initial_speed"]),
+            bool(getattr(result, "warm_started", False))))
         self.candidate = None
 
 
@@ -426,6 +431,13 @@ def _solve_kwargs(p: TimeScalingProblem, a0: float) -> dict[str, Any]:
     return kwargs
 
 
+def _guess_kwargs(scaler: Any, p: TimeScalingProblem) -> dict[str, Any]:
+    """The recorded initial speed guess for ``scaler`` if its ``solve`` takes one (an older solver may not)."""
+    if p.initial_speed is None or "initial_speed" not in inspect.signature(scaler.solve).parameters:
+        return {}
+    return {"initial_speed": p.initial_speed}
+
+
 def compare_baseline(problems: Sequence[TimeScalingProblem], baseline: Any, count: int = 100,
                      repeats: int = 3) -> dict[str, Any]:
     """The current SCP against ``baseline`` (:func:`load_baseline`) on up to ``count`` recorded
@@ -454,8 +466,9 @@ def compare_baseline(problems: Sequence[TimeScalingProblem], baseline: Any, coun
             scalers[key] = (TimeScaler(p.config, p.limits), _baseline_scaler(baseline, p.config, p.limits))
         current, base = scalers[key]
         runs: dict[str, list[float]] = {"current": [], "baseline": []}
-        cur_solve = functools.partial(current.solve, p.path, **_solve_kwargs(p, p.a0))
-        base_solve = functools.partial(base.solve, p.path, **{**_solve_kwargs(p, p.a0), "limits": base.limits})
+        cur_solve = functools.partial(current.solve, p.path, **_solve_kwargs(p, p.a0), **_guess_kwargs(current, p))
+        base_solve = functools.partial(base.solve, p.path, **{**_solve_kwargs(p, p.a0), "limits": base.limits},
+                                       **_guess_kwargs(base, p))
         for _ in range(repeats):
             res, dt = _cpu(cur_solve)
             runs["current"].append(dt)
@@ -777,6 +790,10 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
     return result
 
 
+def _median(values: Sequence[float]) -> float:
+    return float(np.median(values)) if len(values) else math.nan
+
+
 def _in_loop_solves(recorder: _Recorder) -> dict[str, Any]:
     """CPU time of the planner's SCP solves as they ran in the instrumented pass, overall and by
     status (``start_infeasible`` solves stop before any QP), the QPs per solve and OSQP's ADMM
@@ -788,6 +805,11 @@ def _in_loop_solves(recorder: _Recorder) -> dict[str, Any]:
     return {**summary([p.cpu_s for p in problems]), "succeeded": sum(p.success for p in problems),
             "capped": sum(p.capped for p in problems),
             "with_start_jerk": sum(p.start_jerk is not None for p in problems),
+            "with_guess": sum(p.initial_speed is not None for p in problems),
+            "warm_started": sum(p.warm_started for p in problems),
+            "qps_per_solve_median_warm": _median([p.iterations for p in problems if p.warm_started and p.iterations]),
+            "qps_per_solve_median_cold": _median([p.iterations for p in problems
+                                                  if not p.warm_started and p.iterations]),
             "by_status": {s: summary([p.cpu_s for p in problems if p.status == s]) for s in statuses},
             "qps_per_solve_median": float(np.median(qps)) if qps else math.nan,
             "qps_per_solve_max": max(qps, default=0),
@@ -845,7 +867,10 @@ def format_report(result: dict[str, Any]) -> str:
     out.append(f"SCP solves in closed loop: {loop['n']}, CPU median {_fmt(loop['median_ms'])} ms, p99 "
                f"{_fmt(loop['p99_ms'])} ms; by status [ms]: {by_status}; QPs per solve median "
                f"{_fmt(loop['qps_per_solve_median'], 0)}, max {loop['qps_per_solve_max']}; stopped by a cap "
-               f"(TimeScalingResult.capped): {loop['capped']}; with a start jerk: {loop['with_start_jerk']}")
+               f"(TimeScalingResult.capped): {loop['capped']}; with a start jerk: {loop['with_start_jerk']}; with an "
+               f"initial speed guess: {loop.get('with_guess', 0)}, warm started from it: {loop.get('warm_started', 0)} "
+               f"(QPs per solve median warm {_fmt(loop.get('qps_per_solve_median_warm', math.nan), 0)}, others "
+               f"{_fmt(loop.get('qps_per_solve_median_cold', math.nan), 0)})")
     admm = loop["admm_iterations"]
     out.append(f"OSQP: {admm['qps']} QPs, ADMM iterations per QP median {_fmt(admm['median'], 0)}, p90 "
                f"{_fmt(admm['p90'], 0)}, max {_fmt(admm['max'], 0)}; statuses {loop['qp_status']}")

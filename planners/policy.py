@@ -298,8 +298,8 @@ class PaperPlanner:
         """One replan: the paper's pipeline (Fig. 2, Fig. 6) as numbered stages."""
         cfg = self.config
         self.replans += 1
-        self.timing.new_replan()
         self.start, self.start_jerk = self._start_state(scene, self.plan_time, self.x)
+        self.timing.new_replan(self.plan.trajectory if self.start_jerk is not None else None, self.plan_time)
         self.x, self.plan_time = 0.0, 0.0
         running = self.broker.state is BrokerState.RUN_OVERTAKE
         self.front_passed = self.front_passed and running
@@ -406,8 +406,9 @@ class PaperPlanner:
         search when it was time-scaled there), or the SLOW-DOWN braking fallback when it is infeasible."""
         s = float(s_res[choice])
         kind = "overtake" if family.kind[choice] == OVERTAKE else "lane-keep"
-        if state is BrokerState.RUN_FOLLOW_LANE and kind == "lane-keep" and not (s < 1.0):
-            s = 1.0 if not math.isnan(s) else s
+        cruise = self.config.desired_speed / v_nom  # v_nom is below the cruise speed after a second screening pass
+        if state is BrokerState.RUN_FOLLOW_LANE and kind == "lane-keep" and not (s < cruise):
+            s = cruise if not math.isnan(s) else s
         profile = profiles.get(int(choice)) if kind == "overtake" else None
         if profile is None:
             profile = self.timing.profile(family, int(choice), s * v_nom, scene, self.start, self.start_jerk)

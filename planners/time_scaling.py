@@ -49,7 +49,9 @@ the last is not (:attr:`TimeScalingResult.capped`). ``success`` means converged 
 violation of eqs. (12), (14), (15) of at most
 ``feasibility_tolerance`` (relative). A numerically infeasible problem never raises: it returns
 ``success=False`` with a ``status`` and a ``reason`` (the planner then falls back to SLOW-DOWN).
-Initial guess: the constant-speed ``v0`` profile, least-squares fitted under eq. (13).
+Initial guess: the constant-speed ``v0`` profile, least-squares fitted under eq. (13); or a speed
+guess over arc length passed by the caller (``initial_speed`` of :meth:`TimeScaler.solve`, e.g. the
+previous plan's, :func:`speed_guess`), fitted the same way and used where its merit is lower.
 
 Extensions (opt-in; off by default, and then every solve is the paper's eqs. (8)-(15) as above,
 bit for bit):
@@ -108,7 +110,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from fractions import Fraction
 from functools import lru_cache
 
@@ -129,6 +131,7 @@ __all__ = [
     "speed_second_derivative",
     "heading_derivatives",
     "path_jerk",
+    "speed_guess",
     "stitched_start",
     "traversal_time",
 ]
@@ -393,6 +396,24 @@ def _check_scalar(name: str, value: object, positive: bool = False) -> float:
     return v
 
 
+def _check_speed_guess(guess: object) -> tuple[np.ndarray, np.ndarray]:
+    """``initial_speed`` of :meth:`TimeScaler.solve` as two float arrays, or ValueError naming what is wrong."""
+    try:
+        arc, v = (np.asarray(a, dtype=np.float64) for a in guess)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise ValueError("initial_speed must be a pair (arc [m], speed [m/s]) of 1-D arrays") from None
+    if arc.ndim != 1 or v.shape != arc.shape or arc.shape[0] < 2:
+        raise ValueError(f"initial_speed: arc and speed must be 1-D arrays of equal length >= 2, got shapes "
+                         f"{arc.shape} and {v.shape}")
+    if not (np.all(np.isfinite(arc)) and np.all(np.isfinite(v))):
+        raise ValueError("initial_speed must be finite (found NaN or inf)")
+    if arc[0] < 0.0 or np.any(np.diff(arc) <= 0.0):
+        raise ValueError("initial_speed: arc must be strictly increasing from >= 0")
+    if np.any(v <= 0.0):
+        raise ValueError("initial_speed: every speed must be > 0 (udot = exp(Q) > 0)")
+    return arc, v
+
+
 # --------------------------------------------------------------------------------------------
 # Result
 # --------------------------------------------------------------------------------------------
@@ -429,6 +450,7 @@ class TimeScalingResult:
     :attr:`TimeScalingConfig.admm_budget` (anytime bound: the profile is the last feasible
     iterate when there is one; ``status`` is then ``max_iterations`` / ``capped`` if it is
     feasible, else ``infeasible``). ``admm_iterations``: OSQP's ADMM iterations of all its QPs.
+    ``warm_started``: the SCP started from the call's ``initial_speed`` guess (else from constant ``v0``).
     """
 
     success: bool
@@ -448,6 +470,7 @@ class TimeScalingResult:
     start_jerk: float | None = None
     capped: bool = False
     admm_iterations: int = 0
+    warm_started: bool = False
 
     @property
     def degree(self) -> int:
@@ -554,10 +577,36 @@ def stitched_start(previous: TimedTrajectory | None, t: float, measured: EgoStat
     return EgoState(state["x"], state["y"], state["heading"], state["v"], state["a"], curvature), jerk
 
 
+def speed_guess(previous: TimedTrajectory, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The speed of ``previous`` over its arc length from its time ``t`` on, ``(arc [m] from 0, speed [m/s])``:
+    the ``initial_speed`` of :meth:`TimeScaler.solve` for a replan stitched to ``previous`` at ``t``
+    (:func:`stitched_start`); None when ``t`` is outside ``previous`` or less than two samples are left
+    or a speed there is not positive (no guess: the cold start)."""
+    t = _check_scalar("t", t)
+    if not previous.t[0] <= t < previous.t[-1]:
+        return None
+    i = int(np.searchsorted(previous.t, t, side="right"))
+    state = previous.at(t)
+    x = np.concatenate(([float(state["x"])], previous.x[i:]))
+    y = np.concatenate(([float(state["y"])], previous.y[i:]))
+    v = np.concatenate(([float(state["v"])], previous.v[i:]))
+    arc = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))))
+    keep = np.concatenate(([True], np.diff(arc) > 1e-9))  # a standstill adds no arc length
+    arc, v = arc[keep], v[keep]
+    if arc.size < 2 or not np.all(v > 0.0) or not np.all(np.isfinite(v)):
+        return None
+    return arc, v
+
+
 # --------------------------------------------------------------------------------------------
 # Solver
 # --------------------------------------------------------------------------------------------
 
+
+_GUESS_VIOLATION = 0.05
+"""An initial speed guess violating eqs. (12)/(14)/(15) (and the jerk bound) by at most this (relative) is used
+when its eq. (11) objective is lower than the constant-speed guess's even if its exact-penalty merit is not:
+the fit of a profile that rides a bound overshoots it slightly, which the first QP's elastic step removes."""
 
 _OSQP_INFTY = 1e30
 """OSQP reads bounds at or beyond this magnitude as infinite."""
@@ -896,7 +945,8 @@ class TimeScaler:
 
     def solve(self, path: Sequence[np.ndarray] | np.ndarray, *, v0: float, a0: float, v_target: float,
               limits: TimeScalingLimits | None = None, start_jerk: float | None = None,
-              admm_budget: int | None = None) -> TimeScalingResult:
+              admm_budget: int | None = None,
+              initial_speed: tuple[np.ndarray, np.ndarray] | None = None) -> TimeScalingResult:
         """Time-scale ``path`` ([X, X', X'', X'''] at :attr:`u_grid`) by SCP on eqs. (8)-(15).
 
         ``v0`` [m/s] > 0 and ``a0`` [m/s^2] are the ego's current speed and longitudinal
@@ -907,6 +957,17 @@ class TimeScaler:
         ``admm_budget`` (default None: :attr:`TimeScalingConfig.admm_budget`) caps this solve's ADMM
         iterations, e.g. what is left of a replan's budget (:attr:`TimeScalingResult.admm_iterations`
         tells what a solve used).
+
+        ``initial_speed`` (default None: the constant-``v0`` guess) is an optional initial guess of
+        the SCP, ``(arc, speed)``: speeds [m/s] over arc length [m] from the path's start, e.g. the
+        previous plan's from where this one starts (:func:`speed_guess`). It is fitted under eq. (13)
+        like the constant-speed guess (the fit is exact at u0, so ``speed[0]`` need not equal
+        ``v0``; beyond ``arc[-1]`` the last speed holds) and used only where its exact-penalty merit
+        is below the constant-speed guess's, else ignored (so a poor guess costs one merit
+        evaluation); :attr:`TimeScalingResult.warm_started` tells which. It changes where the SCP
+        starts, not the problem: a good guess reaches the same optimum (to the SCP's tolerances) in
+        fewer QPs. Malformed guesses raise ``ValueError`` (not two 1-D arrays of equal length >= 2,
+        non-finite values, ``arc`` not strictly increasing from >= 0, a speed <= 0).
         """
         limits = self.limits if limits is None else limits
         if not isinstance(limits, TimeScalingLimits):
@@ -918,13 +979,15 @@ class TimeScaler:
         self._budget = (self.config.admm_budget if admm_budget is None
                         else _check_integer("solve", "admm_budget", admm_budget, 1, 10**7))
         arr = _check_path(path, self._k)
+        guess = None if initial_speed is None else _check_speed_guess(initial_speed)
         # Extreme inputs (e.g. a0 >> 0 at v0 ~ 0 needs Q'(0) ~ a0 |X'| / v0^2) can overflow exp(Q);
         # such profiles are rejected by the merit (non-finite) instead of raising or warning.
         with np.errstate(over="ignore", invalid="ignore"):
-            return self._solve_checked(arr, v0, a0, v_target, limits, j0)
+            return self._solve_checked(arr, v0, a0, v_target, limits, j0, guess)
 
     def _solve_checked(self, arr: np.ndarray, v0: float, a0: float, v_target: float,  # noqa: C901
-                       limits: TimeScalingLimits, j0: float | None = None) -> TimeScalingResult:
+                       limits: TimeScalingLimits, j0: float | None = None,
+                       guess: tuple[np.ndarray, np.ndarray] | None = None) -> TimeScalingResult:
         """Body of :meth:`solve` after input validation (start conditions, start-state checks)."""
         cfg = self.config
         dX, ddX, dddX = arr[1], arr[2], arr[3]
@@ -982,7 +1045,25 @@ class TimeScaler:
             return self._result(qp, w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", reason,
                                 converged=False)
 
-        return self._scp(qp, w, bc, geo, lim, v_target, speed_bound, limits)
+        if guess is None:
+            return self._scp(qp, w, bc, geo, lim, v_target, speed_bound, limits)
+        w_guess = self._fit_guess(qp, guess, s, q0, bc, speed_bound * (1.0 - cfg.constraint_margin))
+        phi_guess, viol_guess = self._merit(w_guess, geo)
+        phi_cold, viol_cold = self._merit(w, geo)
+        better = phi_guess < phi_cold or (viol_guess <= _GUESS_VIOLATION and phi_guess - self.config.penalty_weight
+                                          * viol_guess < phi_cold - self.config.penalty_weight * viol_cold)
+        if not (math.isfinite(phi_guess) and better):
+            return self._scp(qp, w, bc, geo, lim, v_target, speed_bound, limits)
+        return replace(self._scp(qp, w_guess, bc, geo, lim, v_target, speed_bound, limits), warm_started=True)
+
+    def _fit_guess(self, qp: _QP, guess: tuple[np.ndarray, np.ndarray], s: np.ndarray, q0: float,
+                   bc: np.ndarray, v_bound: float) -> np.ndarray:
+        """Coefficients w of the speed guess ``(arc, speed)`` fitted under eq. (13) like the constant-speed guess:
+        log udot = log(min(speed(arc(u_j)), v_bound)) - log|X'(u_j)| (eq. 12's bound with the QP's margin: a guess
+        riding the bound would otherwise overshoot it by its fit error), the arc length by the trapezoid rule."""
+        arc_grid = np.concatenate(([0.0], np.cumsum(0.5 * (s[1:] + s[:-1]) * np.diff(self._u))))
+        v = np.minimum(np.interp(arc_grid, guess[0], guess[1]), v_bound)
+        return qp.fit_y @ (np.log(v) - np.log(s) - q0) + qp.fit_e @ bc
 
     def _scp(self, qp: _QP, w: np.ndarray, bc: np.ndarray, geo: dict, lim: np.ndarray, v_target: float,
              speed_bound: float, limits: TimeScalingLimits) -> TimeScalingResult:

@@ -18,7 +18,7 @@ from planners.fallback import braking_trajectory
 from planners.primitives import OVERTAKE, CandidateSet
 from planners.rules import creep_start
 from planners.scene import Scene
-from planners.time_scaling import TimeScaler
+from planners.time_scaling import TimeScaler, speed_guess
 from planners.trajectory import EgoState, TimedTrajectory
 from planners.verification import PLAN_CHECK_SHRINK, oriented_trajectory_collides, trajectory_collides
 
@@ -41,15 +41,20 @@ class CandidateTiming:
         self.solves = 0  # SCP solves (eqs. 8-15)
         self.budget_exhausted = 0  # replans whose ADMM budget ran out before the search ended
         self.admm_left: int | None = None
+        self.guess: tuple[np.ndarray, np.ndarray] | None = None  # the SCP's initial speed guess of this replan
         self.new_replan()
 
-    def new_replan(self) -> None:
+    def new_replan(self, previous: TimedTrajectory | None = None, t: float = 0.0) -> None:
         """Start a replan: its ADMM budget (``replan_admm_budget``) is whole again. The paper's search
         (``time_scale_all``, Table I's heuristic perturbation) time-scales every admissible
-        candidate, so it has none."""
+        candidate, so it has none. ``previous``: the plan this replan is stitched to at its time
+        ``t`` (:func:`planners.time_scaling.stitched_start`); its speed over arc length from there
+        (:func:`planners.time_scaling.speed_guess`) is every SCP solve's initial guess in this replan
+        (the solver keeps the constant-speed guess where that one is better), None: no guess."""
         cfg = self.config
         self.admm_left = None if cfg.time_scale_all else cfg.extensions.replan_admm_budget
         self._exhausted = False
+        self.guess = None if previous is None else speed_guess(previous, t)
 
     def start_acceleration(self, last_acceleration: float) -> float:
         """a0 of eq. (13): the last commanded acceleration within the bounds of eq. (14)."""
@@ -87,7 +92,8 @@ class CandidateTiming:
         path = [a[0] for a in family.subset([j]).derivatives(self.scaler.u_grid, 3)]
         self.solves += 1
         budget = None if self.admm_left is None else min(self.admm_left, self.scaler.config.admm_budget)
-        result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target, start_jerk=start_jerk, admm_budget=budget)
+        result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target, start_jerk=start_jerk, admm_budget=budget,
+                                    initial_speed=self.guess)
         if self.admm_left is not None:
             self.admm_left -= result.admm_iterations
         if not (result.success or result.feasible):

@@ -25,9 +25,11 @@ from planners.time_scaling import (
     TimeScalingLimits,
     path_jerk,
     speed_derivatives,
+    speed_guess,
     speed_second_derivative,
     stitched_start,
 )
+from planners.trajectory import TimedTrajectory
 
 JERK_MAX = 4.0  # [m/s^3] about nuPlan's longitudinal jerk bound (4.13)
 
@@ -419,3 +421,70 @@ def test_warm_started_solves_do_not_depend_on_the_call_history() -> None:
     for res in (again, fresh):
         assert res.status == first.status and res.iterations == first.iterations
         np.testing.assert_allclose(res.q(u), first.q(u), atol=1e-8)
+
+
+def stitched_rest(scaler: TimeScaler, length: float, lateral: float, v0: float, v_target: float, t_join: float,
+                  jerk_max: float | None) -> tuple[TimedTrajectory, list[np.ndarray], dict]:
+    """Plan A on a lane change from v0, and the replan t_join later: the rest of A's path (re-parameterised
+    to [0, 1]) from A's state there (start jerk with the jerk bound). Returns (A's output trajectory on 120
+    samples, the replan's path, its solve arguments)."""
+    px, py = lane_change(length, lateral)
+    limits = limits_with(v_target, jerk_max)
+    plan_a = scaler.solve(derivs(px, py, scaler.u_grid), v0=v0, a0=0.0, v_target=v_target, limits=limits)
+    assert plan_a.success, plan_a.reason
+    u_out = np.linspace(0.0, 1.0, 120)
+    traj_a = plan_a.trajectory(u_out, derivs(px, py, u_out))
+    u_join = float(plan_a.u_at(t_join)[0])
+    join = plan_a.trajectory(np.array([0.0, u_join]), derivs(px, py, np.array([0.0, u_join])))
+    span = 1.0 - u_join
+    rest = [d * span**o for o, d in enumerate(derivs(px, py, u_join + span * scaler.u_grid))]
+    kwargs = {"v0": join.v[-1], "a0": join.a[-1], "v_target": v_target, "limits": limits}
+    if jerk_max is not None:
+        kwargs["start_jerk"] = float(plan_a.jerk(np.array([u_join]), derivs(px, py, np.array([u_join])))[0])
+    return traj_a, rest, kwargs
+
+
+@pytest.mark.parametrize("length, lateral, v0, v_target, t_join, jerk_max", [
+    (60.0, 3.6, 11.0, 18.0, 0.9, None), (40.0, 3.2, 10.0, 15.0, 0.3, None), (50.0, 3.5, 14.0, 16.0, 0.3, JERK_MAX)])
+def test_speed_guess_of_the_previous_plan_reaches_the_cold_optimum_in_fewer_qps(
+        scaler: TimeScaler, length: float, lateral: float, v0: float, v_target: float, t_join: float,
+        jerk_max: float | None) -> None:
+    """A replan stitched to plan A, started from A's speed over arc length (speed_guess): the same
+    optimum as the cold (constant-v0) start, traversal time within 1e-3, in fewer QPs."""
+    traj_a, rest, kwargs = stitched_rest(scaler, length, lateral, v0, v_target, t_join, jerk_max)
+    guess = speed_guess(traj_a, t_join)  # A is sampled (linear interpolation)
+    assert guess is not None and guess[0][0] == 0.0 and guess[1][0] == pytest.approx(kwargs["v0"], rel=1e-4)
+    cold = scaler.solve(rest, **kwargs)
+    warm = scaler.solve(rest, **kwargs, initial_speed=guess)
+    assert cold.success and warm.success, (cold.reason, warm.reason)
+    assert warm.warm_started and not cold.warm_started
+    assert warm.traversal_time == pytest.approx(cold.traversal_time, rel=1e-3)
+    assert warm.iterations < cold.iterations
+    assert warm.start_acceleration == cold.start_acceleration  # eq. (13) is imposed exactly either way
+    # a pure function of its inputs: the same call again (after other solves) gives the same profile
+    scaler.solve(rest, **kwargs)
+    again = scaler.solve(rest, **kwargs, initial_speed=guess)
+    assert again.iterations == warm.iterations and again.traversal_time == pytest.approx(warm.traversal_time, rel=1e-9)
+
+
+def test_a_poor_speed_guess_is_ignored_and_a_malformed_one_raises(scaler: TimeScaler) -> None:
+    """A guess far too fast for the curve (much worse merit than constant v0) leaves the solve as the
+    cold one; malformed guesses raise ValueError; speed_guess outside the previous plan is None."""
+    traj_a, rest, kwargs = stitched_rest(scaler, 50.0, 3.5, 14.0, 16.0, 0.3, JERK_MAX)
+    cold = scaler.solve(rest, **kwargs)
+    arc = np.array([0.0, 10.0, 60.0])
+    fast = scaler.solve(rest, **kwargs, initial_speed=(arc, np.array([14.0, 40.0, 60.0])))
+    assert not fast.warm_started
+    assert fast.status == cold.status and fast.iterations == cold.iterations
+    assert fast.traversal_time == pytest.approx(cold.traversal_time, rel=1e-7)  # OSQP round-off (~1e-9)
+    for bad, match in [((arc, np.array([14.0, 0.0, 15.0])), "speed must be > 0"),
+                       ((arc, np.array([14.0, np.nan, 15.0])), "finite"),
+                       ((np.array([0.0, 10.0, 10.0]), np.full(3, 14.0)), "strictly increasing"),
+                       ((np.array([-1.0, 10.0, 20.0]), np.full(3, 14.0)), "strictly increasing"),
+                       ((arc, np.full(2, 14.0)), "equal length"),
+                       ((np.zeros(1), np.full(1, 14.0)), "equal length"),
+                       ("fast", "pair")]:
+        with pytest.raises(ValueError, match=match):
+            scaler.solve(rest, **kwargs, initial_speed=bad)
+    assert speed_guess(traj_a, traj_a.t[-1] + 0.1) is None
+    assert speed_guess(traj_a, traj_a.t[-1]) is None  # nothing left of the plan
