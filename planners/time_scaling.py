@@ -42,7 +42,9 @@ penalty_weight * max relative violation`` with the usual ratio test (accept at r
 Stopping: converged when a QP solved to OSQP tolerance gives an accepted step with ``max_j
 |dQ(u_j)| <= step_tolerance`` and ``|d phi| <= objective_tolerance * (phi + 1e-6)``, or predicts
 no decrease; infeasible when the violation stops decreasing (two accepted steps with less than
-5% decrease while above ``feasibility_tolerance``); otherwise after ``max_iterations`` (default
+5% decrease while above ``feasibility_tolerance``, or, without a feasible iterate so far, once the
+violation shrinking at its last rate could not reach it within the QPs left, ``infeasibility_forecast``);
+otherwise after ``max_iterations`` (default
 15) QPs or once the solve's QPs have used ``admm_budget`` ADMM iterations in all (default 1000,
 status ``capped``): an anytime bound that returns the last iterate, or the last feasible one if
 the last is not (:attr:`TimeScalingResult.capped`). ``success`` means converged with a grid
@@ -230,6 +232,10 @@ class TimeScalingConfig:
     - ``proximal_weight``: initial Levenberg-Marquardt damping, in [0, 1e6].
     - ``project_start_state``: a start state violating eq. (14)/(15) at ``u0`` (or a start jerk
       beyond the jerk bound) is projected onto them instead of ``start_infeasible`` (module docstring).
+    - ``infeasibility_forecast``: stop a solve that has no feasible iterate yet as ``infeasible`` once
+      the violation, shrinking at its last accepted step's rate for every QP still allowed by
+      ``max_iterations`` and ``admm_budget``, would stay above ``feasibility_tolerance``
+      (``TimeScaler._out_of_reach``); such solves otherwise end infeasible at the cap (docs/speed.md).
     """
 
     degree: int = 31
@@ -253,6 +259,7 @@ class TimeScalingConfig:
     proximal_weight: float = 0.0
     project_start_state: bool = False
     admm_budget: int = 1000
+    infeasibility_forecast: bool = True
 
     def __post_init__(self) -> None:
         name = "TimeScalingConfig"
@@ -285,7 +292,7 @@ class TimeScalingConfig:
         if self.osqp_eps > self.osqp_eps_initial:
             raise ValueError(
                 f"{name}: need osqp_eps <= osqp_eps_initial, got {self.osqp_eps} > {self.osqp_eps_initial}")
-        for flag in ("terminal_acceleration_zero", "osqp_polish", "project_start_state"):
+        for flag in ("terminal_acceleration_zero", "osqp_polish", "project_start_state", "infeasibility_forecast"):
             if not isinstance(getattr(self, flag), bool):
                 raise ValueError(f"{name}.{flag} must be a bool, got {getattr(self, flag)!r}")
 
@@ -607,6 +614,12 @@ _GUESS_VIOLATION = 0.05
 """An initial speed guess violating eqs. (12)/(14)/(15) (and the jerk bound) by at most this (relative) is used
 when its eq. (11) objective is lower than the constant-speed guess's even if its exact-penalty merit is not:
 the fit of a profile that rides a bound overshoots it slightly, which the first QP's elastic step removes."""
+
+_SLOW_RATE = 0.7
+"""``infeasibility_forecast`` acts only after an accepted step that left at least this fraction of the
+violation: a faster decrease can still end in one jump to feasibility (an elastic QP whose
+linearisation admits a feasible point), as it did in recorded planner solves that a forecast from
+rates 0.3-0.6 would have stopped; from 0.7 none was lost on 1058 recorded solves (docs/speed.md)."""
 
 _OSQP_INFTY = 1e30
 """OSQP reads bounds at or beyond this magnitude as infinite."""
@@ -1267,11 +1280,16 @@ class TimeScaler:
         dphi = st.phi - phi_t
         # Infeasibility detection: the elastic phase has stopped reducing the violation.
         st.stuck = st.stuck + 1 if viol_t > cfg.feasibility_tolerance and viol_t > 0.95 * st.viol else 0
+        viol_before = st.viol
         st.w, st.phi, st.viol = st.w + t * step.dw, phi_t, viol_t
         if viol_t <= cfg.feasibility_tolerance:
             st.best_w = st.w
         if st.stuck >= 2:
             st.status, st.reason = "infeasible", "the violation of eqs. (12)/(14)/(15) stopped decreasing"
+            return True
+        if st.best_w is None and self._out_of_reach(st, viol_before, viol_t):
+            st.status, st.reason = "infeasible", ("at its last rate of decrease the violation of eqs. (12)/(14)/(15) "
+                                                  "cannot reach the feasibility tolerance within the QPs left")
             return True
         # Warm start of the next QP (from the new point): the rest of this step, and its duals.
         np.multiply(step.x, 1.0 - t, out=st.warm_x)
@@ -1288,6 +1306,22 @@ class TimeScaler:
                 st.converged = True
                 return True
         return False
+
+    def _out_of_reach(self, st: _SCPState, viol_before: float, viol: float) -> bool:
+        """Early infeasibility test of a solve without a feasible iterate (``infeasibility_forecast``):
+        the violation after the accepted step, shrinking at that step's rate ``viol / viol_before`` for
+        every QP still allowed (``max_iterations`` and the ADMM budget at ``osqp_max_iter`` per QP),
+        would stay above ``feasibility_tolerance``. Such a solve ends infeasible at the cap anyway
+        unless its convergence speeds up (measured on recorded planner problems: none did, see
+        docs/speed.md); it saves the QPs up to the cap."""
+        cfg = self.config
+        if not cfg.infeasibility_forecast or viol <= cfg.feasibility_tolerance or not viol_before > 0.0:
+            return False
+        rate = viol / viol_before
+        if rate < _SLOW_RATE:
+            return False
+        left = min(cfg.max_iterations - st.it, -(-(self._budget - st.admm) // cfg.osqp_max_iter))
+        return viol * rate ** max(left, 0) > cfg.feasibility_tolerance
 
     def _jerk_rows(self, qp: _QP, lin: _Linearisation, geo: dict, ba: float, relax: float) -> bool:
         """Write the jerk rows of the QP at the point of ``lin`` (its normalised jerk h (k,), the row

@@ -301,6 +301,25 @@ def test_infeasible_problems_do_not_raise(scaler: TimeScaler) -> None:
     assert toppra_time(px, py, 19.0, 20.0) is not None
 
 
+def test_infeasibility_forecast_stops_infeasible_solves_earlier_and_keeps_feasible_ones(scaler: TimeScaler) -> None:
+    """``infeasibility_forecast`` (default on) ends a solve that cannot reach feasibility at its rate of
+    decrease before the caps, with the same status; feasible problems (the toppra suite, from rest and at
+    the speed where toppra still finds one) are solved as without it."""
+    off = TimeScaler(TimeScalingConfig(infeasibility_forecast=False), LIMITS)
+    px, py = lane_change(50.0, 3.5)
+    path = derivs(px, py, scaler.u_grid)
+    early, late = (sc.solve(path, v0=20.0, a0=0.0, v_target=18.0) for sc in (scaler, off))
+    assert early.status == late.status == "infeasible" and not early.feasible
+    assert "cannot reach the feasibility tolerance" in early.reason
+    assert early.iterations < late.iterations and early.admm_iterations < late.admm_iterations
+    for case in [*feasible_cases(), {"L": 50.0, "d": 3.5, "a": 0.2, "b": 0.2, "v0": 19.0, "vt": 20.0}]:
+        (_, _, on_res), (_, _, off_res) = solve_case(scaler, case), solve_case(off, case)
+        assert on_res.status == off_res.status and on_res.iterations == off_res.iterations
+        assert on_res.traversal_time == pytest.approx(off_res.traversal_time, rel=1e-7)
+    with pytest.raises(ValueError, match="infeasibility_forecast"):
+        TimeScalingConfig(infeasibility_forecast=1)
+
+
 def test_scaler_is_reusable_and_history_independent(scaler: TimeScaler) -> None:
     px, py = lane_change(50.0, 3.5)
     qx, qy = lane_change(35.0, -3.8, 0.15, 0.25)
