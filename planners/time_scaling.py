@@ -611,9 +611,11 @@ def speed_guess(previous: TimedTrajectory, t: float) -> tuple[np.ndarray, np.nda
 
 
 _GUESS_VIOLATION = 0.05
-"""An initial speed guess violating eqs. (12)/(14)/(15) (and the jerk bound) by at most this (relative) is used
-when its eq. (11) objective is lower than the constant-speed guess's even if its exact-penalty merit is not:
-the fit of a profile that rides a bound overshoots it slightly, which the first QP's elastic step removes."""
+"""An initial speed guess is used only if its eq. (11) objective is below the constant-speed guess's (a
+guess that brakes where the target is fast, e.g. a previous fallback plan, led the SCP to capped or local
+solutions up to 26 % slower than the cold start's), and if its exact-penalty merit is lower too or it
+violates eqs. (12)/(14)/(15) (and the jerk bound) by at most this (relative): the fit of a profile that
+rides a bound overshoots it slightly, which the first QP's elastic step removes."""
 
 _SLOW_RATE = 0.7
 """``infeasibility_forecast`` acts only after an accepted step that left at least this fraction of the
@@ -1063,9 +1065,9 @@ class TimeScaler:
         w_guess = self._fit_guess(qp, guess, s, q0, bc, speed_bound * (1.0 - cfg.constraint_margin))
         phi_guess, viol_guess = self._merit(w_guess, geo)
         phi_cold, viol_cold = self._merit(w, geo)
-        better = phi_guess < phi_cold or (viol_guess <= _GUESS_VIOLATION and phi_guess - self.config.penalty_weight
-                                          * viol_guess < phi_cold - self.config.penalty_weight * viol_cold)
-        if not (math.isfinite(phi_guess) and better):
+        mu = self.config.penalty_weight
+        closer = phi_guess - mu * viol_guess < phi_cold - mu * viol_cold  # eq. (11) objective (+ smoothness)
+        if not (math.isfinite(phi_guess) and closer and (phi_guess < phi_cold or viol_guess <= _GUESS_VIOLATION)):
             return self._scp(qp, w, bc, geo, lim, v_target, speed_bound, limits)
         return replace(self._scp(qp, w_guess, bc, geo, lim, v_target, speed_bound, limits), warm_started=True)
 
