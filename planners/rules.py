@@ -32,6 +32,7 @@ __all__ = [
     "hold_lane",
     "pass_speed",
     "platoon_end",
+    "return_time",
     "side_switch",
     "start_blocked",
 ]
@@ -45,8 +46,9 @@ def platoon_end(scene: Scene, first: int, in_lane: np.ndarray, config: PlannerCo
 
     A return gap must hold ``pass_margin`` ahead of the vehicle just passed plus the SLOW-DOWN
     follow distance (``s0 + follow_time_headway * v``) behind the next one; when that next one is
-    slower the gap closes, and it must still hold that ``slot_horizon`` seconds later (an infinite
-    horizon: no closing gap is a return gap).
+    slower the gap closes, and it must still hold when the ego can be back in it
+    (:func:`return_time`: the rest of the pass plus a lane change, at most ``slot_horizon``; an
+    infinite horizon: no closing gap is a return gap).
     """
     ext = config.extensions
     pos, vel = scene.position, scene.velocity
@@ -60,13 +62,27 @@ def platoon_end(scene: Scene, first: int, in_lane: np.ndarray, config: PlannerCo
         # How long a gap does the ego need there: the pass margin plus the follow distance to it?
         slot = (VEHICLE_LENGTH + ext.pass_margin + config.assessment.standstill_distance
                 + ext.follow_time_headway * max(vel[k, 0], 0.0))
-        # How much does the gap close within slot_horizon (the next one slower)?
+        # How much does the gap close (the next one slower) until the ego is back in it?
         closing = max(vel[last, 0] - vel[k, 0], 0.0)
-        shrink = closing * ext.slot_horizon if closing > 0.0 else 0.0
+        shrink = closing * return_time(scene, last, config) if closing > 0.0 else 0.0
         # Does the ego still fit in it? Then it returns there.
         if pos[k, 0] - pos[last, 0] - VEHICLE_LENGTH - shrink >= slot + VEHICLE_LENGTH:
             return last
         last = k
+
+
+def return_time(scene: Scene, last: int, config: PlannerConfig) -> float:
+    """Time [s] until the ego could be back in the home lane ahead of vehicle ``last``: passing it by
+    ``pass_margin`` at the ego's speed (none left once passed) plus the longest lane change at that
+    speed; at most ``slot_horizon`` (also when the ego is not faster than ``last``)."""
+    ext = config.extensions
+    v_ego = max(scene.ego_speed, 1.0)
+    ahead = float(scene.position[last, 0]) + VEHICLE_LENGTH + ext.pass_margin  # still to gain on it [m]
+    gain = v_ego - float(scene.velocity[last, 0])
+    if ahead > 0.0 and gain <= 0.0:
+        return ext.slot_horizon
+    t_pass = ahead / gain if ahead > 0.0 else 0.0
+    return min(t_pass + config.primitives.lane_change_length_range[1] / v_ego, ext.slot_horizon)
 
 
 def fallback_lane(scene: Scene, home_lane: int | None, config: PlannerConfig) -> float:

@@ -62,6 +62,19 @@ def test_slows_down_and_follows_when_passing_lane_stays_blocked():
     assert actions[:15, 0].min() < -1.0 and info["speed"] <= 5.5 and info["front_distance"] > 2.0
 
 
+def test_lane_keeping_drives_at_cruise_speed_when_only_a_slow_pass_is_admissible():
+    """The passing lanes admit a pass only at a blocking car's speed (a second screening pass at that
+    nominal speed), so the planner keeps its lane; with 80 m free ahead that lane keeping drives
+    towards the cruise speed, not at the blocked pass's speed."""
+    env = gym.make("overtake-dense-v0", config={"duration": 3.0})
+    scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 8.0},
+                "vehicles": [{"lane": 1, "x": 140.0, "speed": 6.0}, {"lane": 2, "x": 72.0, "speed": 8.0},
+                             {"lane": 0, "x": 97.0, "speed": 6.0}]}
+    info, states, _ = _episode(env, PaperPlanner(env), seed=0, scenario=scenario)
+    assert set(states) == {"SYSTEM-RUN/FOLLOW-LANE"} and not info["crashed"]
+    assert info["speed"] > 11.0 and info["lane_index"] == 1
+
+
 def test_passes_behind_a_blocker_that_pulls_away():
     env = gym.make("overtake-slowdown-v0")
     planner = HeuristicPerturbationPlanner(env)

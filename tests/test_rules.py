@@ -25,6 +25,7 @@ from planners.trajectory import EgoState
 REPO = Path(__file__).resolve().parents[1]
 CFG = PlannerConfig()
 EXT = CFG.extensions
+LANE_CHANGE_MAX = CFG.primitives.lane_change_length_range[1]
 
 
 def _scene(pos, vel, ego_lateral=0.0, ego_speed=10.0, lanes_count=3):
@@ -68,15 +69,32 @@ def test_observation_batch_helper_rejects_bad_shapes_and_nan():
 
 def test_platoon_end_passes_a_vehicle_whose_return_gap_is_too_short():
     """A home-lane gap shorter than pass_margin + s0 + follow_time_headway v_next (+ 2 L) is no place
-    to return to; when the next vehicle is slower the gap must still hold after slot_horizon s."""
+    to return to; when the next vehicle is slower the gap must still hold when the ego can be back
+    in it (return_time: the rest of the pass at the ego's speed plus the longest lane change)."""
     in_lane = np.ones(3, dtype=bool)
     slot = VEHICLE_LENGTH + EXT.pass_margin + CFG.assessment.standstill_distance + EXT.follow_time_headway * 5.5
-    for v_first, shrink in ((5.5, 0.0), (6.0, 0.5 * EXT.slot_horizon)):  # a steady gap, a closing gap
+    ego_speed = 10.0
+    t_back = (VEHICLE_LENGTH + EXT.pass_margin) / (ego_speed - 6.0) + LANE_CHANGE_MAX / ego_speed
+    for v_first, shrink in ((5.5, 0.0), (6.0, 0.5 * t_back)):  # a steady gap, a closing gap
         vel = [v_first, 5.5, 5.0]
         short = _scene([[0.0, 0.0], [2 * VEHICLE_LENGTH + slot + shrink - 1.0, 0.0], [400.0, 0.0]], vel)
         long = _scene([[0.0, 0.0], [2 * VEHICLE_LENGTH + slot + shrink + 1.0, 0.0], [400.0, 0.0]], vel)
         assert R.platoon_end(short, 0, in_lane, CFG) == 1
         assert R.platoon_end(long, 0, in_lane, CFG) == 0
+
+
+def test_return_time_is_the_rest_of_the_pass_plus_a_lane_change_at_most_slot_horizon():
+    """Passed already: one lane change; still to pass: plus the gain at the relative speed; not faster
+    than the vehicle (or too far to matter): slot_horizon."""
+    ego_speed = 10.0
+    lane_change = LANE_CHANGE_MAX / ego_speed
+    passed = _scene([[-(VEHICLE_LENGTH + EXT.pass_margin) - 1.0, 0.0]], [6.0], ego_speed=ego_speed)
+    assert R.return_time(passed, 0, CFG) == pytest.approx(lane_change)
+    behind = _scene([[3.0, 0.0]], [6.0], ego_speed=ego_speed)
+    gain = 3.0 + VEHICLE_LENGTH + EXT.pass_margin
+    assert R.return_time(behind, 0, CFG) == pytest.approx(gain / 4.0 + lane_change)
+    assert R.return_time(_scene([[3.0, 0.0]], [10.0], ego_speed=ego_speed), 0, CFG) == EXT.slot_horizon
+    assert R.return_time(_scene([[300.0, 0.0]], [9.0], ego_speed=ego_speed), 0, CFG) == EXT.slot_horizon
 
 
 def _ctx(scene, front_passed=False, rules=None, running=True):
@@ -89,11 +107,11 @@ def test_after_the_pass_the_platoon_starts_at_the_vehicle_passed_last():
     """Once the running overtake has passed (front_passed), the passed car (dropped more than 20 m
     behind) stays the start of the overtaken platoon, so a car far ahead in the home lane is not a
     new one to pass; a return gap seen to close still extends the platoon (rule platoon_end)."""
-    pos = [[-25.0, 0.0], [50.0, 0.0], [10.0, 4.0]]
+    pos = [[-25.0, 0.0], [20.0, 0.0], [10.0, 4.0]]
     scene = _scene(pos, [7.6, 7.4, 6.1])
     assert overtaken_vehicle(_ctx(scene), 0.0, include_alongside=True) == 1  # not latched: the window
     assert overtaken_vehicle(_ctx(scene, front_passed=True), 0.0, include_alongside=True) == 0
-    closing = _scene(pos, [7.6, 5.0, 6.1])  # 2.6 m/s slower: the 70 m gap closes by 52 m within 20 s
+    closing = _scene(pos, [7.6, 5.0, 6.1])  # 2.6 m/s slower: the 40 m gap closes by 18 m during the 7 s return
     assert overtaken_vehicle(_ctx(closing, front_passed=True), 0.0, include_alongside=True) == 1
     assert overtaken_vehicle(_ctx(closing, front_passed=True, rules={"platoon_end": False}), 0.0, True) == 0
     assert overtaken_vehicle(_ctx(_scene(pos[1:], [7.4, 6.1]), front_passed=True), 0.0, True) is None
