@@ -229,6 +229,9 @@ class TimeScalingConfig:
       KKT refactorisation (~0.3 ms here), and OSQP would carry the adapted rho into the next
       solve, making results depend on the call history. Measured on the 30-path suite: fixed
       rho = 2-3 needs fewer ADMM iterations than adaptive rho from 0.1 (325-360 vs 460 per solve).
+    - ``osqp_check_termination``: OSQP's termination-check interval (ADMM iterations), integer in
+      [1, 100000]; OSQP's default 25. Measured on 263 recorded planner solves: 5 / 10 cost 13 % / 7 %
+      more CPU, 34 / 50 / 100 within +-3 % (noise), the same feasible solves (docs/speed.md).
     - ``proximal_weight``: initial Levenberg-Marquardt damping, in [0, 1e6].
     - ``project_start_state``: a start state violating eq. (14)/(15) at ``u0`` (or a start jerk
       beyond the jerk bound) is projected onto them instead of ``start_infeasible`` (module docstring).
@@ -256,6 +259,7 @@ class TimeScalingConfig:
     osqp_max_iter: int = 100
     osqp_polish: bool = False
     osqp_rho: float = 3.0
+    osqp_check_termination: int = 25
     proximal_weight: float = 0.0
     project_start_state: bool = False
     admm_budget: int = 1000
@@ -267,6 +271,7 @@ class TimeScalingConfig:
         _check_integer(name, "n_points", self.n_points, self.degree + 1, 1000)
         _check_integer(name, "max_iterations", self.max_iterations, 1, 200)
         _check_integer(name, "osqp_max_iter", self.osqp_max_iter, 10, 100000)
+        _check_integer(name, "osqp_check_termination", self.osqp_check_termination, 1, 100000)
         _check_integer(name, "admm_budget", self.admm_budget, 1, 10**7)
         for field_name, lo, hi, lo_open, hi_open in (
             ("step_tolerance", 0.0, 1.0, True, False),
@@ -925,7 +930,7 @@ class TimeScaler:
         qp.solver.setup(P_csc, np.zeros(nx), A_csc, qp.lo.copy(), qp.hi.copy(),
                         eps_abs=config.osqp_eps, eps_rel=config.osqp_eps, max_iter=config.osqp_max_iter,
                         polishing=config.osqp_polish, warm_starting=True, verbose=False, rho=config.osqp_rho,
-                        adaptive_rho=False)
+                        adaptive_rho=False, check_termination=config.osqp_check_termination)
         return qp
 
     @property

@@ -113,6 +113,8 @@ def solve_case(scaler: TimeScaler, case: dict, a0: float = 0.0):
         (dict(osqp_eps=0.0), "osqp_eps"),
         (dict(osqp_eps=1e-3, osqp_eps_initial=1e-4), "osqp_eps"),
         (dict(terminal_acceleration_zero=1), "terminal_acceleration_zero"),
+        (dict(osqp_check_termination=0), "osqp_check_termination"),
+        (dict(infeasibility_forecast=1), "infeasibility_forecast"),
     ],
 )
 def test_config_validation_names_field(kwargs: dict, field: str) -> None:
@@ -316,8 +318,6 @@ def test_infeasibility_forecast_stops_infeasible_solves_earlier_and_keeps_feasib
         (_, _, on_res), (_, _, off_res) = solve_case(scaler, case), solve_case(off, case)
         assert on_res.status == off_res.status and on_res.iterations == off_res.iterations
         assert on_res.traversal_time == pytest.approx(off_res.traversal_time, rel=1e-7)
-    with pytest.raises(ValueError, match="infeasibility_forecast"):
-        TimeScalingConfig(infeasibility_forecast=1)
 
 
 def test_scaler_is_reusable_and_history_independent(scaler: TimeScaler) -> None:
