@@ -17,7 +17,7 @@ from planners.config import PlannerConfig
 from planners.scene import Scene
 from planners.tracker import TrackerConfig
 from planners.trajectory import TimedTrajectory
-from planners.verification import oriented_plan_conflict, truncated
+from planners.verification import oriented_plan_conflict
 
 PROFILE_STEP = 0.05
 """[s] time step of the jerk-limited speed profiles (:func:`speed_profile`): half a control period."""
@@ -197,7 +197,7 @@ def slow_down_profile(path_xy: np.ndarray, scene: Scene, leader: int | None, v0:
         return comfortable, False
 
     def conflict(traj: TimedTrajectory) -> float:
-        hit = oriented_plan_conflict(truncated(traj, FALLBACK_CHECK_HORIZON), scene.position[ahead],
+        hit = oriented_plan_conflict(traj.head(FALLBACK_CHECK_HORIZON), scene.position[ahead],
                                      scene.velocity[ahead], position_sigma=position_sigma, k_sigma=config.vo.k_sigma)
         return math.inf if hit is None else hit[1]
 

@@ -24,6 +24,10 @@ class EgoState:
     curvature: float = 0.0
 
 
+_STATE_FIELDS = ("x", "y", "heading", "v", "a", "yaw_rate")
+"""The per-sample state arrays of :class:`TimedTrajectory`, besides ``t``."""
+
+
 @dataclass(frozen=True)
 class TimedTrajectory:
     """A time-parameterised trajectory sampled at increasing times ``t`` (all arrays shape (k,)).
@@ -42,7 +46,7 @@ class TimedTrajectory:
 
     def __post_init__(self) -> None:
         k = len(self.t)
-        for name in ("x", "y", "heading", "v", "a", "yaw_rate"):
+        for name in _STATE_FIELDS:
             if len(getattr(self, name)) != k:
                 raise ValueError(f"TimedTrajectory.{name} has length {len(getattr(self, name))}, expected {k}")
         if k < 2 or np.any(np.diff(self.t) <= 0):
@@ -56,7 +60,12 @@ class TimedTrajectory:
     def at(self, t: float | np.ndarray) -> dict[str, np.ndarray]:
         """Linearly interpolated state at time(s) ``t`` (clamped to the trajectory's span)."""
         tt = np.clip(t, self.t[0], self.t[-1])
-        return {
-            name: np.interp(tt, self.t, getattr(self, name))
-            for name in ("x", "y", "heading", "v", "a", "yaw_rate")
-        }
+        return {name: np.interp(tt, self.t, getattr(self, name)) for name in _STATE_FIELDS}
+
+    def head(self, horizon: float) -> TimedTrajectory:
+        """The samples within ``horizon`` seconds of the start (at least the first two); ``self`` if all are."""
+        keep = self.t - self.t[0] <= horizon
+        if keep.all():
+            return self
+        keep[:2] = True
+        return TimedTrajectory(self.t[keep], *(getattr(self, name)[keep] for name in _STATE_FIELDS))

@@ -18,7 +18,7 @@ from planners.geometry import VEHICLE_LENGTH, VEHICLE_WIDTH, inside_ellipse
 from planners.trajectory import TimedTrajectory
 
 __all__ = ["ORIENTED_CHECK_STEP", "PLAN_CHECK_SHRINK", "oriented_plan_conflict", "oriented_trajectory_collides",
-           "trajectory_collides", "truncated"]
+           "trajectory_collides"]
 
 PLAN_CHECK_SHRINK = 0.9
 """The final-trajectory check uses the VO ellipse shrunk by this factor: the VO keeps a 10 %
@@ -135,15 +135,6 @@ def oriented_trajectory_collides(traj: TimedTrajectory, traffic_position: np.nda
                                  position_sigma: float = 0.0, k_sigma: float = 0.0,
                                  horizon: float = math.inf) -> bool:
     """Whether :func:`oriented_plan_conflict` finds a possible overlap over the plan's whole duration
-    (or its first ``horizon`` seconds, :func:`truncated`)."""
-    return oriented_plan_conflict(truncated(traj, horizon), traffic_position, traffic_velocity,
+    (or its first ``horizon`` seconds, :meth:`TimedTrajectory.head`)."""
+    return oriented_plan_conflict(traj.head(horizon), traffic_position, traffic_velocity,
                                   position_sigma=position_sigma, k_sigma=k_sigma) is not None
-
-
-def truncated(traj: TimedTrajectory, horizon: float) -> TimedTrajectory:
-    """The samples of ``traj`` within ``horizon`` seconds of its start (at least its first two)."""
-    keep = traj.t - traj.t[0] <= horizon
-    if keep.all():
-        return traj
-    keep[:2] = True
-    return TimedTrajectory(*(getattr(traj, name)[keep] for name in ("t", "x", "y", "heading", "v", "a", "yaw_rate")))

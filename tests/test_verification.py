@@ -229,3 +229,12 @@ def test_planner_config_smoothness_switches() -> None:
         ExtensionConfig(stitching=1)
     with pytest.raises(ValueError, match="stitching_position_tolerance"):
         ExtensionConfig(stitching_position_tolerance=-0.1)
+
+
+def test_trajectory_head_keeps_the_samples_within_the_horizon() -> None:
+    t = np.linspace(0.0, 5.0, 11)
+    traj = TimedTrajectory(t, t * 10.0, 0 * t, 0 * t, 10.0 + 0 * t, 0 * t, 0 * t)
+    head = traj.head(2.0)
+    assert head.t.tolist() == t[:5].tolist() and head.x.tolist() == (t[:5] * 10.0).tolist()
+    assert traj.head(10.0) is traj
+    assert traj.head(0.0).t.tolist() == t[:2].tolist()  # at least two samples
