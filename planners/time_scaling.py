@@ -53,7 +53,8 @@ violation of eqs. (12), (14), (15) of at most
 ``success=False`` with a ``status`` and a ``reason`` (the planner then falls back to SLOW-DOWN).
 Initial guess: the constant-speed ``v0`` profile, least-squares fitted under eq. (13); or a speed
 guess over arc length passed by the caller (``initial_speed`` of :meth:`TimeScaler.solve`, e.g. the
-previous plan's, :func:`speed_guess`), fitted the same way and used where its merit is lower.
+previous plan's, :func:`speed_guess`), fitted the same way and used where its eq. (11) objective is
+lower and its merit is lower too or its violation at most 5 % (``_GUESS_VIOLATION``).
 
 Extensions (opt-in; off by default, and then every solve is the paper's eqs. (8)-(15) as above,
 bit for bit):
@@ -236,8 +237,9 @@ class TimeScalingConfig:
     - ``project_start_state``: a start state violating eq. (14)/(15) at ``u0`` (or a start jerk
       beyond the jerk bound) is projected onto them instead of ``start_infeasible`` (module docstring).
     - ``infeasibility_forecast``: stop a solve that has no feasible iterate yet as ``infeasible`` once
-      the violation, shrinking at its last accepted step's rate for every QP still allowed by
-      ``max_iterations`` and ``admm_budget``, would stay above ``feasibility_tolerance``
+      the violation, shrinking at its last accepted step's rate (a step that left at least 70 % of it,
+      ``_SLOW_RATE``) for every QP still allowed by ``max_iterations`` and ``admm_budget`` (counted at
+      ``osqp_max_iter`` ADMM iterations a QP), would stay above ``feasibility_tolerance``
       (``TimeScaler._out_of_reach``); such solves otherwise end infeasible at the cap (docs/speed.md).
     """
 
@@ -982,9 +984,11 @@ class TimeScaler:
         the SCP, ``(arc, speed)``: speeds [m/s] over arc length [m] from the path's start, e.g. the
         previous plan's from where this one starts (:func:`speed_guess`). It is fitted under eq. (13)
         like the constant-speed guess (the fit is exact at u0, so ``speed[0]`` need not equal
-        ``v0``; beyond ``arc[-1]`` the last speed holds) and used only where its exact-penalty merit
-        is below the constant-speed guess's, else ignored (so a poor guess costs one merit
-        evaluation); :attr:`TimeScalingResult.warm_started` tells which. It changes where the SCP
+        ``v0``; before ``arc[0]`` the first and beyond ``arc[-1]`` the last speed holds) and used
+        only where its eq. (11) objective is below the constant-speed guess's and its exact-penalty
+        merit is below it too or its violation at most 5 % (``_GUESS_VIOLATION``), else ignored (so a
+        poor guess costs its fit and two merit evaluations); :attr:`TimeScalingResult.warm_started`
+        tells which. It changes where the SCP
         starts, not the problem: a good guess reaches the same optimum (to the SCP's tolerances) in
         fewer QPs. Malformed guesses raise ``ValueError`` (not two 1-D arrays of equal length >= 2,
         non-finite values, ``arc`` not strictly increasing from >= 0, a speed <= 0).
