@@ -96,7 +96,8 @@ class ExtensionConfig:
     follow_time_headway: float = 1.5  # [s] SLOW-DOWN follows the front vehicle at s0 + this x its speed (bumper gap)
     follow_relaxation: float = 2.0  # [s] a gap error closes at gap error / this (relative speed of the follow speed)
     lane_keep_preview: float = 4.0  # [s] the VO judges the lane-keeping candidate on its samples this far ahead
-    slot_horizon: float = 20.0  # [s] rule platoon_end: a closing return gap must still be long enough this much later
+    slot_horizon: float = 20.0  # [s] rule platoon_end: a closing return gap must still be long enough when the ego
+    # can be back in it (rules.return_time), judged at most this much later
     # Smooth replanning (the jerk bound itself is limits.jerk_max, the start-state projection
     # time_scaling.project_start_state; docs/planner.md, "Comfort").
     stitching: bool = True  # a replan starts from the previous plan's state at the current time (eq. 13 + start jerk)
