@@ -791,6 +791,7 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
 
 
 def _median(values: Sequence[float]) -> float:
+    """Median of ``values``, NaN when there are none."""
     return float(np.median(values)) if len(values) else math.nan
 
 
@@ -811,7 +812,7 @@ def _in_loop_solves(recorder: _Recorder) -> dict[str, Any]:
             "qps_per_solve_median_cold": _median([p.iterations for p in problems
                                                   if not p.warm_started and p.iterations]),
             "by_status": {s: summary([p.cpu_s for p in problems if p.status == s]) for s in statuses},
-            "qps_per_solve_median": float(np.median(qps)) if qps else math.nan,
+            "qps_per_solve_median": _median(qps),
             "qps_per_solve_max": max(qps, default=0),
             "admm_iterations": {"qps": int(admm.size),
                                 **{k: float(f(admm)) if admm.size else math.nan for k, f in
