@@ -73,8 +73,9 @@ def platoon_end(scene: Scene, first: int, in_lane: np.ndarray, config: PlannerCo
 
 def return_time(scene: Scene, last: int, config: PlannerConfig) -> float:
     """Time [s] until the ego could be back in the home lane ahead of vehicle ``last``: passing it by
-    ``pass_margin`` at the ego's speed (none left once passed) plus the longest lane change at that
-    speed; at most ``slot_horizon`` (also when the ego is not faster than ``last``)."""
+    ``pass_margin`` at the ego's speed (at least 1 m/s, also in the relative speed; none left once
+    passed) plus the longest lane change at that speed; at most ``slot_horizon`` (also when the ego
+    is not faster than ``last``)."""
     ext = config.extensions
     v_ego = max(scene.ego_speed, 1.0)
     ahead = float(scene.position[last, 0]) + VEHICLE_LENGTH + ext.pass_margin  # still to gain on it [m]
