@@ -6,6 +6,7 @@ Frame: the road frame of :mod:`overtake_env.features` (x along the road, y acros
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,7 +64,10 @@ class TimedTrajectory:
         return {name: np.interp(tt, self.t, getattr(self, name)) for name in _STATE_FIELDS}
 
     def head(self, horizon: float) -> TimedTrajectory:
-        """The samples within ``horizon`` seconds of the start (at least the first two); ``self`` if all are."""
+        """The samples within ``horizon`` seconds of the start (at least the first two); ``self`` if all are.
+        A NaN ``horizon`` raises ValueError (it would keep only two samples: a check over them misses the rest)."""
+        if math.isnan(horizon):
+            raise ValueError(f"TimedTrajectory.head: horizon must be a number of seconds or inf, got {horizon!r}")
         keep = self.t - self.t[0] <= horizon
         if keep.all():
             return self

@@ -238,3 +238,5 @@ def test_trajectory_head_keeps_the_samples_within_the_horizon() -> None:
     assert head.t.tolist() == t[:5].tolist() and head.x.tolist() == (t[:5] * 10.0).tolist()
     assert traj.head(10.0) is traj
     assert traj.head(0.0).t.tolist() == t[:2].tolist()  # at least two samples
+    with pytest.raises(ValueError, match="horizon"):
+        traj.head(math.nan)
