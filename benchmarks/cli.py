@@ -39,11 +39,10 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-DEFAULT_EPISODES = 30
+DEFAULT_EPISODES = 40
 """Episodes per (policy, env) of the default leaderboard suite: 9 policies (RL: x 3 checkpoints) x 6 env
-ids x 30 = 2700 episodes, sized to run in <= 15 min on 2 cores with a margin (40 took about 16 min
-with the jerk-bounded paper planner; docs/benchmark.md, "Suite size"); ``--episodes 100`` runs 3.3
-times the seeds and the time."""
+ids x 40 = 3600 episodes, sized to run in <= 15 min on 2 cores with a margin (50 took 14:44 here;
+docs/benchmark.md, "Suite size"); ``--episodes 100`` runs 2.5 times the seeds and the time."""
 DEFAULT_THRESHOLDS = Path(__file__).with_name("ci_thresholds.json")
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_REFERENCE = REPO_ROOT / "results" / "leaderboard.csv"
