@@ -407,8 +407,8 @@ class PaperPlanner:
         s = float(s_res[choice])
         kind = "overtake" if family.kind[choice] == OVERTAKE else "lane-keep"
         cruise = self.config.desired_speed / v_nom  # v_nom is below the cruise speed after a second screening pass
-        if state is BrokerState.RUN_FOLLOW_LANE and kind == "lane-keep" and not (s < cruise):
-            s = cruise if not math.isnan(s) else s
+        if state is BrokerState.RUN_FOLLOW_LANE and kind == "lane-keep" and s > cruise:  # NaN stays NaN
+            s = cruise
         profile = profiles.get(int(choice)) if kind == "overtake" else None
         if profile is None:
             profile = self.timing.profile(family, int(choice), s * v_nom, scene, self.start, self.start_jerk)
