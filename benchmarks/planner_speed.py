@@ -622,8 +622,8 @@ def parse_overrides(text: str) -> dict[str, Any]:
 
 
 def apply_overrides(policy: Any, overrides: dict[str, dict[str, Any]] | None) -> None:
-    """Replace fields of the planner config's ``limits`` and ``time_scaling`` (``overrides``:
-    section -> fields) and rebuild its episode state (the time scaler) with them."""
+    """Replace fields of the planner config's ``limits``, ``time_scaling`` and ``extensions``
+    (``overrides``: section -> fields) and rebuild its episode state (the time scaler) with them."""
     import dataclasses
 
     if not overrides or not any(overrides.values()):
@@ -648,8 +648,10 @@ def _episode_pair(env_id: str, seeds: Sequence[int], max_steps: int | None, reco
     calls: dict[str, int] = defaultdict(int)
     frenet_cpu: list[float] = []
     reproduced, missing_specs = True, set()
+    kept = 0
     for seed in seeds:
         ep = _play(env, paper, seed, max_steps)
+        kept += int(paper.last_info.get("kept_plans", 0))
         for k in ("cpu", "wall", "replanned"):
             clean[k].extend(ep[k])
         hooks = {"planners.time_scaling:TimeScaler.solve": recorder.on_solve, "osqp:OSQP.solve": recorder.on_qp}
@@ -671,7 +673,8 @@ def _episode_pair(env_id: str, seeds: Sequence[int], max_steps: int | None, reco
     env.close()
     fenv.close()
     replan = [c for c, r in zip(clean["cpu"], clean["replanned"], strict=True) if r]
-    return {"replan_cpu": replan, "step_cpu": clean["cpu"], "step_wall": clean["wall"], "frenet_cpu": frenet_cpu,
+    return {"replan_cpu": replan, "kept_plans": kept, "step_cpu": clean["cpu"], "step_wall": clean["wall"],
+            "frenet_cpu": frenet_cpu,
             "stage_steps": stage_steps, "stage_cpu": stage_cpu, "calls": dict(calls),
             "instrumented_reproduced_actions": bool(reproduced), "missing_stage_functions": sorted(missing_specs)}
 
@@ -759,6 +762,7 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
         envs[env_id] = {"replan_cpu": summary(r["replan_cpu"]), "step_cpu": paper, "step_wall": summary(r["step_wall"]),
                         "frenet_step_cpu": frenet, "step_p99_ratio": _ratio(paper["p99_ms"], frenet["p99_ms"]),
                         "step_median_ratio": _ratio(paper["median_ms"], frenet["median_ms"]),
+                        "kept_plans": r["kept_plans"],
                         "instrumented_reproduced_actions": r["instrumented_reproduced_actions"]}
     paper_all, frenet_all = summary(pooled["step_cpu"]), summary(pooled["frenet_cpu"])
     result = {
@@ -775,7 +779,8 @@ def run_benchmark(env_ids: Sequence[str], episodes: int, seed: int = 0, split: s
         "all": {"replan_cpu": summary(pooled["replan_cpu"]), "step_cpu": paper_all, "frenet_step_cpu": frenet_all,
                 "step_p99_ratio": _ratio(paper_all["p99_ms"], frenet_all["p99_ms"]),
                 "step_median_ratio": _ratio(paper_all["median_ms"], frenet_all["median_ms"]),
-                "worst_env_step_p99_ratio": max((e["step_p99_ratio"] for e in envs.values()), default=math.nan)},
+                "worst_env_step_p99_ratio": max((e["step_p99_ratio"] for e in envs.values()), default=math.nan),
+                "kept_plans": sum(r["kept_plans"] for r in per_env.values())},
         "stages": _stage_rows(pooled["stage_steps"], pooled["stage_cpu"], calls),
         "stages_replan_cpu": summary(pooled["stage_cpu"]),
         "time_scaling_in_loop": _in_loop_solves(recorder),
@@ -865,6 +870,8 @@ def format_report(result: dict[str, Any]) -> str:
     loop = result["time_scaling_in_loop"]
     by_status = ", ".join(f"{s} {r['n']} (median {_fmt(r['median_ms'])}, p99 {_fmt(r['p99_ms'])})"
                           for s, r in loop["by_status"].items())
+    out.append(f"Plans kept instead of solved (extensions.plan_reuse): {result['all']['kept_plans']} in "
+               f"{result['all']['replan_cpu']['n']} replans")
     out.append(f"SCP solves in closed loop: {loop['n']}, CPU median {_fmt(loop['median_ms'])} ms, p99 "
                f"{_fmt(loop['p99_ms'])} ms; by status [ms]: {by_status}; QPs per solve median "
                f"{_fmt(loop['qps_per_solve_median'], 0)}, max {loop['qps_per_solve_max']}; stopped by a cap "
@@ -978,6 +985,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="override fields of the planner's TimeScalingLimits, e.g. ax_max=2.4,jerk_max=3.5")
     parser.add_argument("--time-scaling", default="", metavar="F=V,...",
                         help="override fields of the planner's TimeScalingConfig, e.g. project_start_state=True")
+    parser.add_argument("--extensions", default="", metavar="F=V,...",
+                        help="override fields of the planner's ExtensionConfig, e.g. plan_reuse=True")
     parser.add_argument("--baseline", type=Path, default=None, metavar="FILE",
                         help="a time_scaling.py to compare with on the recorded problems, side by side "
                              "(e.g. from `git show REV:planners/time_scaling.py`)")
@@ -994,9 +1003,10 @@ def main(argv: list[str] | None = None) -> None:
     if args.max_steps is not None and args.max_steps < 1:
         parser.error("--max-steps must be >= 1")
     try:
-        overrides = {"limits": parse_overrides(args.limits), "time_scaling": parse_overrides(args.time_scaling)}
+        overrides = {"limits": parse_overrides(args.limits), "time_scaling": parse_overrides(args.time_scaling),
+                     "extensions": parse_overrides(args.extensions)}
     except (ValueError, SyntaxError) as exc:
-        parser.error(f"--limits/--time-scaling: {exc}")
+        parser.error(f"--limits/--time-scaling/--extensions: {exc}")
     try:
         result = run_benchmark(envs, args.episodes, args.seed, args.split, args.max_steps, args.toppra_paths,
                                args.repeats, args.profile_top if args.profile else None, args.profile,

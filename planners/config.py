@@ -110,12 +110,20 @@ class ExtensionConfig:
     comfort_deceleration: float = 3.5  # [m/s^2] braking beyond this (nuPlan's comfort bound is 4.05) is an emergency:
     # at once, jerk unlimited, counted in emergency_steps
     verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
+    # Plan keeping (an extension; docs/planner.md, "Plan keeping"): a stitched replan keeps the executing
+    # SCP plan for a candidate that follows its path and target speed, instead of solving it again.
+    plan_reuse: bool = False
+    plan_reuse_path_tolerance: float = 1.0  # [m] the candidate's path within this (laterally) of the plan's rest
+    plan_reuse_speed_tolerance: float = 0.3  # [m/s] the candidate's target speed within this of the plan's
+    plan_reuse_horizon: float = 4.0  # [s] only while at least this much of the plan is left
+    plan_reuse_max_age: float = 1.5  # [s] and at most this long after it was solved (then solved afresh)
     replan_admm_budget: int | None = 2000  # anytime bound of one replan: ADMM iterations of all its SCP solves;
     # once spent, the remaining candidates count as infeasible (counted in budget_exhausted); None: unbounded
 
     def __post_init__(self) -> None:
-        if not isinstance(self.stitching, bool):
-            raise TypeError(f"ExtensionConfig.stitching must be a bool, got {self.stitching!r}")
+        for flag in ("stitching", "plan_reuse"):
+            if not isinstance(getattr(self, flag), bool):
+                raise TypeError(f"ExtensionConfig.{flag} must be a bool, got {getattr(self, flag)!r}")
         if self.fallback_jerk is not None:
             _check_ranges(self, (("fallback_jerk", 0.1, 1000.0),))
         budget = self.replan_admm_budget
@@ -141,6 +149,10 @@ class ExtensionConfig:
                 ("stitching_position_tolerance", 0.0, 10.0),
                 ("stitching_speed_tolerance", 0.0, 10.0),
                 ("stitching_heading_tolerance", 0.0, math.pi),
+                ("plan_reuse_path_tolerance", 0.0, 10.0),
+                ("plan_reuse_speed_tolerance", 0.0, 10.0),
+                ("plan_reuse_horizon", 0.0, 60.0),
+                ("plan_reuse_max_age", 0.0, 60.0),
                 ("follow_time_headway", 0.0, 10.0),
                 ("follow_relaxation", 0.1, 60.0),
                 ("creep_speed", 0.0, 10.0),

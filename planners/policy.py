@@ -219,6 +219,7 @@ class PaperPlanner:
                 "stitched": self.stitched,
                 "emergency_steps": self.emergency_steps,
                 "time_scalings": self.time_scalings,
+                "kept_plans": self.timing.kept,
                 "budget_exhausted": self.timing.budget_exhausted,
                 "plan_kind": None if self.plan is None else self.plan.kind,
             }
@@ -299,7 +300,7 @@ class PaperPlanner:
         cfg = self.config
         self.replans += 1
         self.start, self.start_jerk = self._start_state(scene, self.plan_time, self.x)
-        self.timing.new_replan(self.plan.trajectory if self.start_jerk is not None else None, self.plan_time)
+        self.timing.new_replan(self.plan.trajectory if self.start_jerk is not None else None, self.plan_time, self.x)
         self.x, self.plan_time = 0.0, 0.0
         running = self.broker.state is BrokerState.RUN_OVERTAKE
         self.front_passed = self.front_passed and running

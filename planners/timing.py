@@ -24,6 +24,10 @@ from planners.verification import PLAN_CHECK_SHRINK, oriented_trajectory_collide
 
 __all__ = ["EASE_TOLERANCE", "CandidateTiming", "Profile"]
 
+_Timed = tuple[TimedTrajectory, float, int, float]
+"""A converged SCP plan of a replan (or the rest of one), the target speed it was solved for, its
+candidate's kind and its age [s] (the time since it was solved; plan_reuse)."""
+
 EASE_TOLERANCE = 0.05
 """[m/s^2] a start braking this much beyond ``ax_max`` is eased into eq. (14)'s bounds by a jerk-limited
 profile (:meth:`CandidateTiming.profile`) instead of being projected onto them in one step."""
@@ -40,21 +44,36 @@ class CandidateTiming:
         self.u_out = np.linspace(0.0, 1.0, config.trajectory_samples)
         self.solves = 0  # SCP solves (eqs. 8-15)
         self.budget_exhausted = 0  # replans whose ADMM budget ran out before the search ended
+        self.kept = 0  # candidates given the executing plan's rest instead of an SCP solve (plan_reuse)
         self.admm_left: int | None = None
         self.guess: tuple[np.ndarray, np.ndarray] | None = None  # the SCP's initial speed guess of this replan
+        self.keepable: _Timed | None = None  # the executing plan's rest (plan_reuse)
+        self._timed: list[_Timed] = []  # this replan's converged SCP plans and kept rests
         self.new_replan()
 
-    def new_replan(self, previous: TimedTrajectory | None = None, t: float = 0.0) -> None:
+    def new_replan(self, previous: TimedTrajectory | None = None, t: float = 0.0, dx: float = 0.0) -> None:
         """Start a replan: its ADMM budget (``replan_admm_budget``) is whole again. The paper's search
         (``time_scale_all``, Table I's heuristic perturbation) time-scales every admissible
         candidate, so it has none. ``previous``: the plan this replan is stitched to at its time
-        ``t`` (:func:`planners.time_scaling.stitched_start`); its speed over arc length from there
+        ``t`` (:func:`planners.time_scaling.stitched_start`), ``dx`` the x of the new frame's origin
+        in its frame; its speed over arc length from there
         (:func:`planners.time_scaling.speed_guess`) is every SCP solve's initial guess in this replan
-        (the solver keeps the constant-speed guess where that one is better), None: no guess."""
-        cfg = self.config
-        self.admm_left = None if cfg.time_scale_all else cfg.extensions.replan_admm_budget
+        (the solver keeps the constant-speed guess where that one is better), None: no guess. With
+        ``plan_reuse``, if ``previous`` is an SCP plan of the last replan, its rest from ``t`` (in the
+        new frame) is kept for :meth:`profile` while at least ``plan_reuse_horizon`` of it is left and
+        it was solved at most ``plan_reuse_max_age`` ago; only converged solves are kept (a capped
+        iterate is feasible but may be far from the optimum)."""
+        cfg, ext = self.config, self.config.extensions
+        self.admm_left = None if cfg.time_scale_all else ext.replan_admm_budget
         self._exhausted = False
         self.guess = None if previous is None else speed_guess(previous, t)
+        self.keepable = None
+        if ext.plan_reuse and previous is not None:
+            timed = next((entry for entry in self._timed if entry[0] is previous), None)
+            rest = None if timed is None or timed[3] + t > ext.plan_reuse_max_age else previous.after(t, dx)
+            if rest is not None and rest.duration >= ext.plan_reuse_horizon:
+                self.keepable = (rest, timed[1], timed[2], timed[3] + t)
+        self._timed = []
 
     def start_acceleration(self, last_acceleration: float) -> float:
         """a0 of eq. (13): the last commanded acceleration within the bounds of eq. (14)."""
@@ -85,6 +104,11 @@ class CandidateTiming:
                                       cfg.extensions.fallback_jerk)
             if self.verified(traj, scene, whole):
                 return traj, True
+        kept = self._kept_plan(family, j, v_target)
+        if kept is not None and self.verified(kept[0], scene, whole):
+            self.kept += 1
+            self._timed.append(kept)
+            return kept[0], False
         if self.admm_left is not None and self.admm_left <= 0:  # anytime bound: this replan's budget is spent
             self.budget_exhausted += int(not self._exhausted)
             self._exhausted = True
@@ -103,7 +127,31 @@ class CandidateTiming:
             traj = result.trajectory(self.u_out, out_path)
         except ValueError:  # degenerate profile (e.g. udot underflow)
             return None
-        return (traj, False) if self.verified(traj, scene, whole) else None
+        if not self.verified(traj, scene, whole):
+            return None
+        if result.success:  # a converged plan (not a capped iterate) may be kept by the next replans
+            self._timed.append((traj, v_target, int(family.kind[j]), 0.0))
+        return traj, False
+
+    def _kept_plan(self, family: CandidateSet, j: int, v_target: float) -> _Timed | None:
+        """:attr:`keepable` (the executing plan's rest) if candidate ``j`` follows it: a candidate of the
+        same kind (lane keeping or overtaking), ``v_target`` within ``plan_reuse_speed_tolerance`` of
+        the plan's, and its path within ``plan_reuse_path_tolerance`` laterally of the plan's rest
+        where both run (the path of a replan stitched to the plan starts where the rest does); else None."""
+        if self.keepable is None:
+            return None
+        ext = self.config.extensions
+        rest, target, kind, _ = self.keepable
+        if kind != family.kind[j] or not abs(v_target - target) <= ext.plan_reuse_speed_tolerance:
+            return None
+        path = self._path_xy(family, j)
+        if not np.all(np.diff(path[:, 0]) > 0.0):
+            return None
+        both = (rest.x >= path[0, 0]) & (rest.x <= path[-1, 0])
+        if not both.any():
+            return None
+        offset = np.abs(np.interp(rest.x[both], path[:, 0], path[:, 1]) - rest.y[both])
+        return self.keepable if float(offset.max()) <= ext.plan_reuse_path_tolerance else None
 
     def _path_xy(self, family: CandidateSet, j: int) -> np.ndarray:
         """Candidate ``j``'s path points (k, 2) at the output samples ``u_out``."""

@@ -73,3 +73,19 @@ class TimedTrajectory:
             return self
         keep[:2] = True
         return TimedTrajectory(self.t[keep], *(getattr(self, name)[keep] for name in _STATE_FIELDS))
+
+    def after(self, t: float, dx: float = 0.0) -> TimedTrajectory | None:
+        """The rest of the trajectory from its time ``t`` on, re-timed to start at 0 and moved by
+        ``dx`` along x (into a frame whose origin is ``dx`` further on): the state at ``t``
+        (:meth:`at`) followed by the samples after it. None when less than one sample interval is
+        left (``t`` at or past the last sample). A non-finite ``t`` or ``dx`` raises ValueError."""
+        if not (math.isfinite(t) and math.isfinite(dx)):
+            raise ValueError(f"TimedTrajectory.after: t and dx must be finite, got t={t!r}, dx={dx!r}")
+        t = max(float(t), float(self.t[0]))
+        later = self.t > t + 1e-9
+        if not later.any():
+            return None
+        first = self.at(t)
+        arrays = {name: np.concatenate(([float(first[name])], getattr(self, name)[later])) for name in _STATE_FIELDS}
+        arrays["x"] = arrays["x"] - dx
+        return TimedTrajectory(np.concatenate(([0.0], self.t[later] - t)), **arrays)

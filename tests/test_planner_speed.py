@@ -97,7 +97,7 @@ def test_one_short_episode_reports_every_part(tmp_path, capsys) -> None:
 
 
 def test_config_overrides_and_the_baseline_comparison(tmp_path, capsys) -> None:
-    """--limits/--time-scaling reach the planner's time scaler (the jerk bound shows in the recorded
+    """--limits/--time-scaling/--extensions reach the planner's time scaler (the jerk bound shows in the recorded
     solves' limits and the report); --baseline re-solves the recorded problems with another
     time_scaling.py side by side (here a copy of the current one: same outcomes and traversal times)."""
     import shutil
@@ -109,13 +109,16 @@ def test_config_overrides_and_the_baseline_comparison(tmp_path, capsys) -> None:
     out = tmp_path / "speed.json"
     planner_speed.main(["--envs", "overtake-v0", "--episodes", "1", "--max-steps", "12", "--toppra-paths", "2",
                         "--repeats", "1", "--limits", "ax_max=2.4,jerk_max=3.5",
-                        "--time-scaling", "project_start_state=True", "--baseline", str(baseline),
+                        "--time-scaling", "project_start_state=True", "--extensions", "plan_reuse=False",
+                        "--baseline", str(baseline),
                         "--baseline-paths", "3", "--json", str(out)])
     text = capsys.readouterr().out
     assert "planner config overrides" in text and "SCP vs baseline" in text
     result = json.loads(out.read_text())
     assert result["meta"]["overrides"] == {"limits": {"ax_max": 2.4, "jerk_max": 3.5},
-                                           "time_scaling": {"project_start_state": True}}
+                                           "time_scaling": {"project_start_state": True},
+                                           "extensions": {"plan_reuse": False}}
+    assert result["all"]["kept_plans"] == 0  # the extension reached the planner: no plan kept
     base = result["baseline"]
     assert 1 <= base["compared"] <= 3
     assert base["feasible"]["current"] == base["feasible"]["baseline"]

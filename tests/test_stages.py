@@ -4,6 +4,8 @@ kinematics, brute force or the planner's own closed loop."""
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -168,3 +170,70 @@ def test_slow_down_without_a_jerk_limit_brakes_at_the_needed_rate_and_flags_it()
     far = Scene.from_traffic([[40.0, 0.0]], [5.0], ego_lateral=0.0, ego_speed=15.0)
     traj, emergency = slow_down_profile(path, far, 0, 15.0, 0.0, 0.0, axes, 0.0, cfg, 10.0)
     assert not emergency and traj.a[0] == pytest.approx(-cfg.extensions.fallback_deceleration)
+
+
+def test_the_rest_of_a_timed_trajectory_starts_at_its_state_at_that_time():
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    traj = TimedTrajectory(t=t, x=10.0 * t, y=np.zeros(4), heading=np.zeros(4), v=np.full(4, 10.0),
+                           a=np.array([0.0, 1.0, 2.0, 3.0]), yaw_rate=np.zeros(4))
+    rest = traj.after(1.5, dx=12.0)
+    assert rest.t.tolist() == [0.0, 0.5, 1.5]  # re-timed from 1.5 s
+    assert rest.x.tolist() == pytest.approx([3.0, 8.0, 18.0])  # 15 m at 1.5 s, in a frame 12 m further on
+    assert rest.a[0] == pytest.approx(1.5)  # the interpolated state first
+    assert traj.after(3.0) is None and traj.after(5.0) is None  # less than one interval left
+    with pytest.raises(ValueError, match="finite"):
+        traj.after(math.nan)
+
+
+def test_plan_reuse_keeps_a_followed_plan_until_it_fails_verification_or_the_target_moves():
+    cfg = PlannerConfig.from_dict({"extensions": {"plan_reuse": True}})
+    timing = CandidateTiming(cfg, ellipse_semi_axes(0.0, 0.0))
+    ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0)
+    empty = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=12.0)
+    family = candidate_family(ego, 0.0, 4.0, 60.0, cfg.primitives)
+    plan, _ = timing.profile(family, 0, 14.0, empty, ego)
+    assert timing.solves == 1
+
+    def replan_at(t: float, timing: CandidateTiming = timing, plan: TimedTrajectory = plan) -> tuple[EgoState, object]:
+        """A replan of ``timing`` stitched to ``plan`` at its time t, in the frame of the ego there."""
+        state = plan.at(t)
+        timing.new_replan(plan, t, float(state["x"]))
+        start = EgoState(x=0.0, y=float(state["y"]), heading=float(state["heading"]), speed=float(state["v"]),
+                         acceleration=float(state["a"]))
+        return start, candidate_family(start, 0.0, 4.0, 60.0, cfg.primitives)
+
+    start, again = replan_at(0.3)
+    kept, _ = timing.profile(again, 0, 14.0, empty, start)
+    assert timing.solves == 1 and timing.kept == 1  # the rest of the plan, no SCP solve
+    assert kept.x[0] == pytest.approx(0.0, abs=1e-9) and kept.v[0] == pytest.approx(plan.at(0.3)["v"])
+    assert kept.duration == pytest.approx(plan.duration - 0.3)
+    timing.new_replan(plan, 0.3, float(plan.at(0.3)["x"]))
+    faster, _ = timing.profile(again, 0, 14.0 + 2.0 * cfg.extensions.plan_reuse_speed_tolerance, empty, start)
+    assert timing.solves == 2 and faster is not kept  # another target speed: solved again
+    start, again = replan_at(0.3)
+    blocked = Scene.from_traffic([[30.0, 0.0]], [0.0], ego_lateral=0.0, ego_speed=12.0)  # a car stopped on the path
+    assert timing.profile(again, 0, 14.0, blocked, start) is None and timing.kept == 1  # never kept unverified
+    start, again = replan_at(0.3)
+    assert timing.profile(again, 3, 14.0, empty, start)[0] is not kept  # another path (a lane change): solved
+    loose = CandidateTiming(PlannerConfig.from_dict({"extensions": {"plan_reuse": True,
+                                                                    "plan_reuse_path_tolerance": 10.0}}),
+                            ellipse_semi_axes(0.0, 0.0))
+    first, _ = loose.profile(family, 0, 14.0, empty, ego)
+    loose.new_replan(first, 0.3, float(first.at(0.3)["x"]))
+    loose.profile(again, 3, 14.0, empty, start)
+    assert loose.kept == 0 and loose.solves == 2  # a lane-keeping plan never stands in for an overtaking candidate
+    start, again = replan_at(cfg.extensions.plan_reuse_max_age + 0.1)
+    assert timing.profile(again, 0, 14.0, empty, start)[0] is not kept and timing.kept == 1  # too old: solved
+    capped_cfg = PlannerConfig.from_dict({"extensions": {"plan_reuse": True}, "time_scaling": {"admm_budget": 60}})
+    capped = CandidateTiming(capped_cfg, ellipse_semi_axes(0.0, 0.0))
+    first, _ = capped.profile(family, 0, 14.0, empty, ego)  # a feasible iterate at the ADMM cap, not converged
+    start, again = replan_at(0.3, capped, first)
+    capped.profile(again, 0, 14.0, empty, start)
+    assert capped.kept == 0 and capped.solves == 2  # only converged plans are kept
+    off = CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0))
+    first, _ = off.profile(family, 0, 14.0, empty, ego)
+    off.new_replan(first, 0.3, float(first.at(0.3)["x"]))
+    off.profile(again, 0, 14.0, empty, start)
+    assert off.solves == 2 and off.kept == 0  # plan_reuse is off by default
+    with pytest.raises(TypeError, match="plan_reuse"):
+        PlannerConfig.from_dict({"extensions": {"plan_reuse": 1}})
