@@ -44,6 +44,7 @@ class RulesConfig:
     follower_speed: bool = True  # the SLOW-DOWN fallback does not brake below a car close behind
     fallback_lane: bool = True  # the fallback steers one lane towards home, holding beside a car alongside
     drop_back: bool = True  # an aborted pass drops back behind the vehicle it was passing before merging back
+    escape_lane: bool = True  # a fallback that would brake beyond comfort goes on into the lane it is moving into
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -29,6 +29,7 @@ PROFILE_HORIZON = 60.0
 
 __all__ = [
     "PROFILE_STEP",
+    "braking_conflict",
     "braking_trajectory",
     "follow_speed",
     "gap_follow_speed",
@@ -192,21 +193,24 @@ def slow_down_profile(path_xy: np.ndarray, scene: Scene, leader: int | None, v0:
     if jerk is None:
         return braking_trajectory(path_xy, v0, a0, need, v_end), need > ext.comfort_deceleration
     comfortable = braking_trajectory(path_xy, v0, a0, min(need, ext.comfort_deceleration), v_end, jerk)
-    ahead = (scene.position[:, 0] > 0.0) & (scene.velocity[:, 0] > 0.0)
-    if not ahead.any():
-        return comfortable, False
-
-    def conflict(traj: TimedTrajectory) -> float:
-        hit = oriented_plan_conflict(traj.head(FALLBACK_CHECK_HORIZON), scene.position[ahead],
-                                     scene.velocity[ahead], position_sigma=position_sigma, k_sigma=config.vo.k_sigma)
-        return math.inf if hit is None else hit[1]
-
-    t_soft = conflict(comfortable)
+    t_soft = braking_conflict(comfortable, scene, position_sigma, config)
     if not math.isfinite(t_soft):
         return comfortable, False
     hard = braking_trajectory(path_xy, v0, a0, required_deceleration(scene, leader, semi_axes, config, max_braking),
                               v_end)
-    return (hard, True) if conflict(hard) > t_soft else (comfortable, False)
+    return (hard, True) if braking_conflict(hard, scene, position_sigma, config) > t_soft else (comfortable, False)
+
+
+def braking_conflict(traj: TimedTrajectory, scene: Scene, position_sigma: float, config: PlannerConfig) -> float:
+    """Time [s] at which the braking profile ``traj`` first meets a same-direction vehicle ahead within
+    ``FALLBACK_CHECK_HORIZON`` (constant-velocity prediction, oriented footprints inflated by
+    ``k_sigma`` x ``position_sigma``, :func:`planners.verification.oriented_plan_conflict`); inf if never."""
+    ahead = (scene.position[:, 0] > 0.0) & (scene.velocity[:, 0] > 0.0)
+    if not ahead.any():
+        return math.inf
+    hit = oriented_plan_conflict(traj.head(FALLBACK_CHECK_HORIZON), scene.position[ahead], scene.velocity[ahead],
+                                 position_sigma=position_sigma, k_sigma=config.vo.k_sigma)
+    return math.inf if hit is None else hit[1]
 
 
 def stop_action(scene: Scene, y_target: float, tracker: TrackerConfig) -> np.ndarray:

@@ -49,10 +49,10 @@ from planners.behaviour import (
     recommend,
 )
 from planners.config import PlannerConfig, RulesConfig
-from planners.fallback import follow_speed, slow_down_profile, stop_action
+from planners.fallback import braking_conflict, follow_speed, gap_follow_speed, slow_down_profile, stop_action
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, ellipse_semi_axes, single_observation
 from planners.primitives import OVERTAKE, CandidateSet, bicycle_course_curvature, prompt_lane_keeping
-from planners.rules import drop_back_speed, fallback_target, follower_speed, hold_lane, start_blocked
+from planners.rules import drop_back_speed, escape_lane, fallback_target, follower_speed, hold_lane, start_blocked
 from planners.scene import Scene
 from planners.search import CandidateEvaluation, SearchContext, evaluate_situation, overtaken_vehicle
 from planners.selector import load_selector
@@ -424,14 +424,36 @@ class PaperPlanner:
     def _slow_down(self, scene: Scene, s: float, v_nom: float) -> tuple[TimedTrajectory, bool]:
         """6. The SLOW-DOWN fallback: brake along a prompt lane keeping to the fallback lane, to the
         admissible speed but not below rule ``follower_speed``'s, at the rate the leader needs
-        (:func:`planners.fallback.slow_down_profile`: comfortable, or an emergency brake, flagged True)."""
+        (:func:`planners.fallback.slow_down_profile`: comfortable, or an emergency brake, flagged True).
+        Rule ``escape_lane``: instead of an emergency brake there, a comfortable one into a free
+        adjacent lane, to the speed that follows that lane's leader (no braking without one), when
+        it meets no car ahead."""
+        cfg = self.config
+        v0 = max(self.start.speed, 0.1)
+        y_target = fallback_target(scene, self.home_lane, cfg)
+        lanes = scene.in_lane(scene.ego_lateral) | scene.in_lane(y_target)  # traffic in the lanes it drives through
+        v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
+        traj, emergency = self._brake_towards(scene, y_target, lanes, v_end)
+        if emergency and cfg.rules.escape_lane:
+            for y_escape in escape_lane(scene, y_target, cfg):
+                # braking for the escape lane's own traffic, checked against every car ahead
+                there = scene.in_lane(y_escape)
+                leader = scene.nearest_ahead(there)
+                follow = math.inf if leader is None else gap_follow_speed(
+                    float(scene.position[leader, 0]) - VEHICLE_LENGTH, float(scene.velocity[leader, 0]), cfg)
+                escape, _ = self._brake_towards(scene, y_escape, there, min(follow, v0))
+                if not math.isfinite(braking_conflict(escape, scene, self.position_sigma, cfg)):
+                    return escape, False
+        return traj, emergency
+
+    def _brake_towards(self, scene: Scene, y_target: float, lanes: np.ndarray,
+                       v_end: float) -> tuple[TimedTrajectory, bool]:
+        """The SLOW-DOWN braking profile along a prompt lane keeping to the lane centred at ``y_target``,
+        to ``v_end`` but not below rule ``follower_speed``'s, for the nearest vehicle ahead among ``lanes`` (n,)."""
         cfg = self.config
         v0 = max(self.start.speed, 0.1)
         a0 = float(self.start.acceleration)
-        y_target = fallback_target(scene, self.home_lane, self.config)
-        lanes = scene.in_lane(scene.ego_lateral) | scene.in_lane(y_target)  # traffic in the lanes it drives through
         leader = scene.nearest_ahead(lanes)
-        v_end = 0.0 if math.isnan(s) else min(s * v_nom, v0)
         if cfg.rules.follower_speed:
             v_end = max(v_end, follower_speed(scene, lanes, leader, cfg))
         path = prompt_lane_keeping(self.start, y_target, cfg.primitives).derivatives(self.timing.u_out, 0)[0][0]

@@ -10,6 +10,7 @@ to each rule are in ``docs/planner-case-histories.md``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -26,6 +27,7 @@ from planners.trajectory import EgoState
 __all__ = [
     "creep_start",
     "drop_back_speed",
+    "escape_lane",
     "fallback_lane",
     "fallback_target",
     "follower_speed",
@@ -132,6 +134,46 @@ def fallback_target(scene: Scene, home_lane: int | None, config: PlannerConfig) 
     if config.rules.fallback_lane:
         return fallback_lane(scene, home_lane, config)
     return scene.lane_y(scene.ego_lane if home_lane is None else home_lane)
+
+
+ESCAPE_OFFSET = 1.0
+"""[m] rule ``escape_lane`` acts once the ego's centre is this far out of the fallback's lane centre."""
+ESCAPE_TIME_GAP = 3.0
+"""[s] rule ``escape_lane``: a vehicle behind in the lane to escape into may not close on the ego within this."""
+
+
+def escape_lane(scene: Scene, y_target: float, config: PlannerConfig) -> list[float]:
+    """Rule ``escape_lane``. Situation: the SLOW-DOWN fallback steering to the lane centred at
+    ``y_target`` would need a brake beyond comfort behind a slower car there (e.g. at a start close
+    behind a slow car, or a pass started and aborted while a slightly faster car drives ahead in the
+    passing lane), and an adjacent lane of the same direction is free. Returns the centres [m] of
+    the adjacent lanes to brake into instead: the one the ego is moving into when it is part-way
+    out of the fallback's lane (``ESCAPE_OFFSET``), else both neighbours, the one with more room
+    ahead first; a lane only when nobody is alongside there, no oncoming vehicle is ahead in it and
+    no vehicle behind in it would close on the ego within ``ESCAPE_TIME_GAP``. The planner brakes
+    along one instead only if that brake is comfortable and meets nobody ahead
+    (``PaperPlanner._slow_down``). Off: none (the fallback lane is kept).
+    """
+    # Which lanes could the ego escape into: the one it is moving into, or either neighbour?
+    offset = scene.ego_lateral - y_target
+    home = int(round(y_target / LANE_WIDTH))
+    lanes = [home + int(np.sign(offset))] if abs(offset) >= ESCAPE_OFFSET else [home - 1, home + 1]
+    x, vx = scene.position[:, 0], scene.velocity[:, 0]
+
+    def room(lane: int) -> float:
+        ahead = scene.in_lane(scene.lane_y(lane)) & (x > 0.0)
+        return float(x[ahead].min()) if ahead.any() else math.inf
+
+    # Is the lane free: nobody alongside, no oncoming vehicle ahead, nobody closing from behind?
+    def free(lane: int) -> bool:
+        there = scene.in_lane(scene.lane_y(lane))
+        oncoming = there & (vx < 0.0) & (x > -VEHICLE_LENGTH)
+        closing = there & (vx >= 0.0) & (x < 0.0) & (vx - scene.ego_speed > 0.0) & (
+            -x < ESCAPE_TIME_GAP * (vx - scene.ego_speed) + VEHICLE_LENGTH)
+        return not (scene.alongside(lane, config.extensions.pass_margin).any() or oncoming.any() or closing.any())
+
+    ok = [lane for lane in lanes if scene.on_road(lane) and free(lane)]
+    return [scene.lane_y(lane) for lane in sorted(ok, key=lambda lane: -room(lane))]
 
 
 def hold_lane(

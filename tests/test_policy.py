@@ -344,6 +344,20 @@ def test_fallback_beside_the_overtaken_vehicle_holds_its_lane():
     assert info["is_success"] and not info["crashed"]
 
 
+def test_a_fallback_that_would_brake_beyond_comfort_escapes_into_the_free_lane():
+    """overtake-slowdown-v0 tuning seed 10007: a start 21 m behind a 6 m/s car with a 9 m/s car just
+    ahead in the passing lane; the pass toward the passing lane is aborted part-way and the fallback
+    back to the home lane needs an emergency brake (3 steps at the action bound). Rule escape_lane
+    brakes comfortably behind the 9 m/s car instead: no emergency step."""
+    env = gym.make("overtake-slowdown-v0")
+    off = PaperPlanner(env, rules={"escape_lane": False})
+    info_off, _, _ = _episode(env, off, seed=10007)
+    planner = PaperPlanner(env)
+    info, _, _ = _episode(env, planner, seed=10007)
+    assert off.emergency_steps > 0 and planner.emergency_steps == 0
+    assert info["is_success"] and not info["crashed"]
+
+
 def test_vo_judges_home_lane_traffic_beyond_the_overtaken_platoon_on_the_preview_only():
     """candidate_scales(preview_only=...): the nominal timing of a pass's return leg drives at cruise
     speed into a slow car further up the home lane (beyond the gap it returns to); judged on every

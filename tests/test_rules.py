@@ -135,6 +135,21 @@ def test_fallback_lane_steps_one_lane_at_a_time_and_holds_beside_a_vehicle():
     assert R.fallback_lane(_scene([[30.0, 4.0]], [5.0], 2.5), 1, CFG) == 4.0
 
 
+def test_escape_lane_offers_the_free_lane_the_ego_moves_into_or_either_free_neighbour():
+    """Part-way out of the fallback's lane (y = 4) towards lane 0: that lane, unless someone is alongside
+    there, an oncoming car is ahead in it or a faster car behind in it would close within 3 s; from the
+    lane centre both neighbours on the road, the one with more room ahead first."""
+    ahead = [[15.0, 0.0]]  # a faster car ahead in the lane to escape into does not block it
+    assert R.escape_lane(_scene(ahead, [9.0], 2.8, lanes_count=2), 4.0, CFG) == [0.0]
+    assert R.escape_lane(_scene([[2.0, 0.0]], [9.0], 2.8, lanes_count=2), 4.0, CFG) == []  # alongside
+    assert R.escape_lane(_scene([[60.0, 0.0]], [-9.0], 2.8, lanes_count=2), 4.0, CFG) == []  # oncoming ahead
+    assert R.escape_lane(_scene([[-15.0, 0.0]], [15.0], 2.8, lanes_count=2), 4.0, CFG) == []  # closing from behind
+    assert R.escape_lane(_scene([[-15.0, 0.0]], [6.0], 2.8, lanes_count=2), 4.0, CFG) == [0.0]  # a slower one behind
+    centred = _scene([[15.0, 0.0], [40.0, 8.0]], [9.0, 9.0], 4.0)
+    assert R.escape_lane(centred, 4.0, CFG) == [8.0, 0.0]
+    assert R.escape_lane(_scene(ahead, [9.0], 4.0, lanes_count=2), 4.0, CFG) == [0.0]  # lane 2 is off the road
+
+
 def test_fallback_target_is_the_rule_or_with_it_off_the_home_lane():
     scene = _scene([[2.0, 4.1]], [5.0], 7.4)
     assert R.fallback_target(scene, 0, CFG) == R.fallback_lane(scene, 0, CFG) == 8.0
@@ -248,7 +263,7 @@ def test_rule_switches_presets_and_nested_config():
     assert (
         RulesConfig.coerce("paper").active() == ()
         and set(RulesConfig.coerce("all").active()) == set(RulesConfig().active())
-        and len(RulesConfig().active()) == 8
+        and len(RulesConfig().active()) == 9
     )
     assert RulesConfig.coerce({"hold_lane": False}).active() == tuple(
         n for n in RulesConfig().active() if n != "hold_lane"
