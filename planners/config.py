@@ -44,7 +44,7 @@ class RulesConfig:
     follower_speed: bool = True  # the SLOW-DOWN fallback does not brake below a car close behind
     fallback_lane: bool = True  # the fallback steers one lane towards home, holding beside a car alongside
     drop_back: bool = True  # an aborted pass drops back behind the vehicle it was passing before merging back
-    escape_lane: bool = True  # a fallback that would brake beyond comfort goes on into the lane it is moving into
+    escape_lane: bool = False  # opt-in: a fallback that would brake beyond comfort brakes into a free adjacent lane
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -58,7 +58,7 @@ class RulesConfig:
 
     @classmethod
     def coerce(cls, rules: str | Mapping[str, bool] | RulesConfig) -> RulesConfig:
-        """A preset name (:data:`RULE_PRESETS`), a dict of switches (the rest on) or a RulesConfig."""
+        """A preset name (:data:`RULE_PRESETS`), a dict of switches (the rest at their defaults) or a RulesConfig."""
         if isinstance(rules, RulesConfig):
             return rules
         if isinstance(rules, str):
@@ -74,7 +74,8 @@ class RulesConfig:
 
 
 RULE_PRESETS = {"paper": RulesConfig.paper, "all": RulesConfig}
-"""Rule presets: ``paper`` = the paper's method alone, ``all`` = every situation rule (the default)."""
+"""Rule presets: ``paper`` = the paper's method alone, ``all`` = the default switches (every situation
+rule but the opt-in ``escape_lane``)."""
 
 VERIFICATION_MODES = ("ellipse", "oriented")
 """Plan checks of :attr:`ExtensionConfig.verification` (:mod:`planners.verification`)."""

@@ -348,11 +348,11 @@ def test_a_fallback_that_would_brake_beyond_comfort_escapes_into_the_free_lane()
     """overtake-slowdown-v0 tuning seed 10007: a start 21 m behind a 6 m/s car with a 9 m/s car just
     ahead in the passing lane; the pass toward the passing lane is aborted part-way and the fallback
     back to the home lane needs an emergency brake (3 steps at the action bound). Rule escape_lane
-    brakes comfortably behind the 9 m/s car instead: no emergency step."""
+    brakes comfortably behind the 9 m/s car instead: no emergency step (the rule is opt-in)."""
     env = gym.make("overtake-slowdown-v0")
-    off = PaperPlanner(env, rules={"escape_lane": False})
+    off = PaperPlanner(env)
     info_off, _, _ = _episode(env, off, seed=10007)
-    planner = PaperPlanner(env)
+    planner = PaperPlanner(env, rules={"escape_lane": True})
     info, _, _ = _episode(env, planner, seed=10007)
     assert off.emergency_steps > 0 and planner.emergency_steps == 0
     assert info["is_success"] and not info["crashed"]
