@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from planners.behaviour import lane_index
 from planners.config import PlannerConfig
 from planners.evaluation import CandidateEvaluation
 from planners.fallback import gap_follow_speed
@@ -156,13 +157,13 @@ def escape_lane(scene: Scene, y_target: float, config: PlannerConfig) -> list[fl
     """
     # Which lanes could the ego escape into: the one it is moving into, or either neighbour?
     offset = scene.ego_lateral - y_target
-    home = int(round(y_target / LANE_WIDTH))
+    home = int(lane_index(y_target, LANE_WIDTH))
     lanes = [home + int(np.sign(offset))] if abs(offset) >= ESCAPE_OFFSET else [home - 1, home + 1]
     x, vx = scene.position[:, 0], scene.velocity[:, 0]
 
     def room(lane: int) -> float:
-        ahead = scene.in_lane(scene.lane_y(lane)) & (x > 0.0)
-        return float(x[ahead].min()) if ahead.any() else math.inf
+        leader = scene.nearest_ahead(scene.in_lane(scene.lane_y(lane)))
+        return math.inf if leader is None else float(x[leader])
 
     # Is the lane free: nobody alongside, no oncoming vehicle ahead, nobody closing from behind?
     def free(lane: int) -> bool:

@@ -129,7 +129,8 @@ class CandidateTiming:
             return None
         if not self.verified(traj, scene, whole):
             return None
-        if result.success:  # a converged plan (not a capped iterate) may be kept by the next replans
+        if result.success and self.config.extensions.plan_reuse:  # a converged plan (not a capped iterate)
+            # may be kept by the next replans
             self._timed.append((traj, v_target, int(family.kind[j]), 0.0))
         return traj, False
 
