@@ -386,13 +386,13 @@ class ScalingComparison:
 
 def unscaled_trajectory(planner: Any, plan: Any, v0: float, a0: float = 0.0) -> tuple[Any, str]:
     """The plan's path time-scaled to the cruise speed, ``v_target = 1 * desired_speed`` (eqs. 8-15)."""
-    family = plan.family.subset([plan.candidate])
-    path = [d[0] for d in family.derivatives(planner.timing.scaler.u_grid, 3)]
+    timing = planner.timing
+    path = timing.path_derivatives(plan.family, plan.candidate, timing.scaler.u_grid, 3)
     result = planner.timing.scaler.solve(path, v0=v0, a0=a0, v_target=planner.config.desired_speed)
     if not (result.success or result.feasible):
         raise RuntimeError(f"time scaling of the unscaled (s = 1) profile failed: {result.status}: {result.reason}")
     u_out = np.linspace(0.0, 1.0, planner.config.trajectory_samples)
-    return result.trajectory(u_out, [d[0] for d in family.derivatives(u_out, 2)]), result.status
+    return result.trajectory(u_out, timing.path_derivatives(plan.family, plan.candidate, u_out, 2)), result.status
 
 
 def scaling_comparison(

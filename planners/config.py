@@ -111,6 +111,8 @@ class ExtensionConfig:
     # at most this fast (None: at once)
     comfort_deceleration: float = 3.5  # [m/s^2] braking beyond this (nuPlan's comfort bound is 4.05) is an emergency:
     # at once, jerk unlimited, counted in emergency_steps
+    arc_length_parameter: bool = False  # time-scale a candidate over its normalised arc length, not the
+    # primitives' u (the same curve; |X'| smooth across the joints, docs/speed.md)
     verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
     # Plan keeping (an extension; docs/planner.md, "Plan keeping"): a stitched replan keeps the executing
     # SCP plan for a candidate that follows its path and target speed, instead of solving it again.
@@ -123,7 +125,7 @@ class ExtensionConfig:
     # once spent, the remaining candidates count as infeasible (counted in budget_exhausted); None: unbounded
 
     def __post_init__(self) -> None:
-        for flag in ("stitching", "plan_reuse"):
+        for flag in ("stitching", "plan_reuse", "arc_length_parameter"):
             if not isinstance(getattr(self, flag), bool):
                 raise TypeError(f"ExtensionConfig.{flag} must be a bool, got {getattr(self, flag)!r}")
         if self.fallback_jerk is not None:

@@ -422,6 +422,39 @@ class CandidateSet:
         value = value.reshape(max_order + 1, 2, n, -1)
         return [np.moveaxis(value[order], 0, -1) for order in range(max_order + 1)]
 
+    def arc_length_derivatives(self, fraction: np.ndarray, max_order: int = 3, *,
+                               n_dense: int = 16) -> list[np.ndarray]:
+        """[X, X', ..., X^(max_order)] w.r.t. the normalised arc length ``sigma = s / S`` (S: the candidate's
+        length), at the fractions ``fraction`` (k,) in [0, 1], each (N, k, 2); ``max_order`` <= 3.
+
+        The same curves as :meth:`derivatives`, parametrised by arc length: ``|dX/dsigma| = S`` everywhere,
+        so ``|X'|`` and its derivatives are smooth across the joints, where the ``u``-parametrisation (C2 in
+        ``u``) has a step in ``d^2|X'|/du^2`` that a time scaling polynomial in the path parameter cannot
+        follow (docs/speed.md). ``u(sigma)`` is the inverse of the arc-length table (:meth:`nominal_timing`'s,
+        ``n_dense`` nodes per segment); the derivatives are the exact chain rule at that ``u``:
+        ``u_s = S / q``, ``u_ss = -S^2 q' / q^3``, ``u_sss = -S^3 (q'' q - 3 q'^2) / q^5`` with ``q = |dX/du|``.
+        """
+        if isinstance(max_order, bool) or not isinstance(max_order, (int, np.integer)) or not 0 <= max_order <= 3:
+            raise ValueError(f"max_order must be an integer in [0, 3], got {max_order!r}")
+        fraction = np.asarray(fraction, dtype=np.float64)
+        if fraction.ndim != 1 or not np.all(np.isfinite(fraction)) or (
+                fraction.size and (fraction.min() < 0.0 or fraction.max() > 1.0)):
+            raise ValueError("fraction must be a finite 1-D array in [0, 1]")
+        u_grid, s_table, ds_du = self._arc_length_nodes(_check_n_dense(n_dense))
+        length = s_table[:, -1:]
+        u = np.clip(_invert_monotone_rows(s_table / length, u_grid, length / ds_du, fraction), 0.0, 1.0)
+        d = self._derivatives_unchecked(u, 3)
+        x1, x2, x3 = d[1], d[2], d[3]
+        q = np.sqrt(np.sum(x1 * x1, axis=-1))
+        q1 = np.sum(x1 * x2, axis=-1) / q
+        q2 = (np.sum(x2 * x2, axis=-1) + np.sum(x1 * x3, axis=-1) - q1 * q1) / q
+        u1 = length / q
+        u2 = -(length**2) * q1 / q**3
+        u3 = -(length**3) * (q2 * q - 3.0 * q1 * q1) / q**5
+        out = [d[0], x1 * u1[..., None], x2 * (u1 * u1)[..., None] + x1 * u2[..., None],
+               x3 * (u1**3)[..., None] + 3.0 * x2 * (u1 * u2)[..., None] + x1 * u3[..., None]]
+        return out[: max_order + 1]
+
     def heading_curvature(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Heading atan2(y', x') [rad] and signed curvature (x'y'' - y'x'')/|X'|^3 [1/m], each (N, k)."""
         _, d1, d2 = self.derivatives(u, max_order=2)

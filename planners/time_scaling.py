@@ -102,7 +102,9 @@ and ``sigma``.
 
 Path input: the path derivatives ``[X, X', X'', X''']`` as a sequence of four ``(k, 2)`` arrays
 (or one ``(4, k, 2)`` array) at :attr:`TimeScaler.u_grid`, e.g. ``[d[0] for d in
-cands.subset([j]).derivatives(scaler.u_grid)]`` with :mod:`planners.primitives`.
+cands.subset([j]).derivatives(scaler.u_grid)]`` with :mod:`planners.primitives` (or over the normalised
+arc length, ``arc_length_derivatives``: the same curve with a constant ``|X'|``, which a polynomial ``Q``
+can follow across the candidates' joints).
 :meth:`TimeScalingResult.trajectory` takes ``[X, X', X'']`` (or with ``X'''``) on any increasing
 ``u`` in [0, 1] and returns a :class:`~planners.trajectory.TimedTrajectory`.
 

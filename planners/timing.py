@@ -113,7 +113,7 @@ class CandidateTiming:
             self.budget_exhausted += int(not self._exhausted)
             self._exhausted = True
             return None
-        path = [a[0] for a in family.subset([j]).derivatives(self.scaler.u_grid, 3)]
+        path = self.path_derivatives(family, j, self.scaler.u_grid, 3)
         self.solves += 1
         budget = None if self.admm_left is None else min(self.admm_left, self.scaler.config.admm_budget)
         result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target, start_jerk=start_jerk, admm_budget=budget,
@@ -122,7 +122,7 @@ class CandidateTiming:
             self.admm_left -= result.admm_iterations
         if not (result.success or result.feasible):
             return None
-        out_path = [a[0] for a in family.subset([j]).derivatives(self.u_out, 2)]
+        out_path = self.path_derivatives(family, j, self.u_out, 2)
         try:
             traj = result.trajectory(self.u_out, out_path)
         except ValueError:  # degenerate profile (e.g. udot underflow)
@@ -153,6 +153,15 @@ class CandidateTiming:
             return None
         offset = np.abs(np.interp(rest.x[both], path[:, 0], path[:, 1]) - rest.y[both])
         return self.keepable if float(offset.max()) <= ext.plan_reuse_path_tolerance else None
+
+    def path_derivatives(self, family: CandidateSet, j: int, u: np.ndarray, max_order: int) -> list[np.ndarray]:
+        """Candidate ``j``'s path ``[X, X', ...]`` (each (k, 2)) at the time scaling's path parameter ``u``: the
+        normalised arc length with ``extensions.arc_length_parameter`` (:meth:`CandidateSet.arc_length_derivatives`),
+        else the primitives' own ``u`` (the paper's)."""
+        one = family.subset([j])
+        if self.config.extensions.arc_length_parameter:
+            return [a[0] for a in one.arc_length_derivatives(u, max_order)]
+        return [a[0] for a in one.derivatives(u, max_order)]
 
     def _path_xy(self, family: CandidateSet, j: int) -> np.ndarray:
         """Candidate ``j``'s path points (k, 2) at the output samples ``u_out``."""

@@ -387,6 +387,49 @@ def test_arc_length_matches_adaptive_quadrature() -> None:
         np.testing.assert_allclose(nt.arc_length[n], exact, rtol=1e-6)
 
 
+def test_arc_length_derivatives_parametrise_the_same_curve_by_normalised_arc_length() -> None:
+    """X(sigma) lies at arc length sigma * S (adaptive quadrature of |dX/du| up to the inverted u),
+    |dX/dsigma| = S everywhere, and each derivative matches central differences of the order below
+    (away from the joints, where the third derivative has its step)."""
+    fam = _family(TURNING, pass_length=25.0)
+    S = fam.arc_length_table()[1][:, -1]
+    sigma = np.concatenate([np.linspace(0.0, 1.0, 41), [0.123, 0.5, 0.877]])
+    X, X1, X2, X3 = fam.arc_length_derivatives(sigma, 3)
+    np.testing.assert_allclose(np.linalg.norm(X1, axis=-1), np.repeat(S[:, None], len(sigma), axis=1), rtol=1e-12)
+    u_all = np.linspace(0.0, 1.0, 30001)
+    for n in (0, 37):
+        def speed(u: float, n: int = n) -> float:
+            return float(np.linalg.norm(fam.derivatives(np.array([u]), 1)[1][n, 0]))
+
+        dense = fam.derivatives(u_all, 0)[0][n]
+        for k in (7, 20, 33, 41, 43):
+            # the u of each sample: nearest point of a dense sampling, refined by Newton on the projection
+            u_k = u_all[np.argmin(np.linalg.norm(dense - X[n, k], axis=-1))]
+            for _ in range(3):
+                p0, p1 = (d[n, 0] for d in fam.derivatives(np.array([u_k]), 1))
+                u_k = float(np.clip(u_k - (p0 - X[n, k]) @ p1 / (p1 @ p1), 0.0, 1.0))
+            edges = [0.0] + [b for b in (1 / 3, 2 / 3) if b < u_k] + [u_k]
+            pieces = zip(edges[:-1], edges[1:], strict=True)
+            arc = sum(quad(speed, a, b, epsabs=1e-9, epsrel=1e-10)[0] for a, b in pieces)
+            assert arc == pytest.approx(sigma[k] * S[n], abs=1e-5 * S[n])
+    inner = np.concatenate([np.linspace(0.03, 0.2, 6), np.linspace(0.45, 0.55, 4), np.linspace(0.8, 0.97, 6)])
+    h = 1e-6
+    at, lo, hi = (fam.arc_length_derivatives(x, 3) for x in (inner, inner - h, inner + h))
+    for order in (1, 2, 3):
+        fd = (hi[order - 1] - lo[order - 1]) / (2 * h)
+        np.testing.assert_allclose(at[order], fd, rtol=0, atol=2e-3 * np.abs(at[order]).max())
+
+
+def test_arc_length_derivatives_reject_bad_input() -> None:
+    fam = _family()
+    for bad in (np.array([[0.5]]), np.array([-0.1, 0.5]), np.array([0.5, 1.1]), np.array([np.nan])):
+        with pytest.raises(ValueError, match="fraction"):
+            fam.arc_length_derivatives(bad)
+    for order in (4, -1, 1.5, True):
+        with pytest.raises(ValueError, match="max_order"):
+            fam.arc_length_derivatives(np.array([0.5]), order)
+
+
 def test_nominal_timing_rejects_bad_input() -> None:
     fam = _family()
     with pytest.raises(ValueError, match="speed"):

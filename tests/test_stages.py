@@ -16,6 +16,7 @@ from planners.fallback import braking_trajectory, required_deceleration, stop_ac
 from planners.geometry import ellipse_semi_axes, inside_ellipse
 from planners.primitives import candidate_family
 from planners.selector import search_tiers
+from planners.time_scaling import speed_derivatives, speed_second_derivative
 from planners.timing import CandidateTiming
 from planners.tracker import TrackerConfig
 from planners.trajectory import EgoState, TimedTrajectory
@@ -106,6 +107,35 @@ def test_candidate_timing_reaches_the_target_and_counts_solves():
     no_creep = CandidateTiming(CFG.with_rules({"creep": False}), ellipse_semi_axes(0.0, 0.0))
     result = no_creep.profile(slow_family, 0, 8.0, crawl, slow_ego)
     assert result is None or not result[1]
+
+
+def test_arc_length_parameter_time_scales_the_same_curve_with_a_constant_path_speed():
+    """extensions.arc_length_parameter: the scaler gets the candidate over its normalised arc length
+    (|X'| = its length, so d|X'|/du and d^2|X'|/du^2 vanish, where the primitives' u has a step in the
+    latter at the joints), and the timed plan runs along the same curve as with the primitives' u."""
+    on_cfg = PlannerConfig.from_dict({"extensions": {"arc_length_parameter": True}})
+    on, off = CandidateTiming(on_cfg, ellipse_semi_axes(0.0, 0.0)), CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0))
+    ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0)
+    family = candidate_family(ego, 0.0, 4.0, 60.0, CFG.primitives)
+    j = 5  # an overtaking candidate: three segments with two inner joints
+    _, d1, d2, d3 = on.path_derivatives(family, j, on.scaler.u_grid, 3)
+    speed, speed_rate = speed_derivatives(d1, d2)
+    length = family.arc_length_table()[1][j, -1]
+    np.testing.assert_allclose(speed, length, rtol=1e-12)
+    assert np.abs(speed_rate).max() < 1e-9 * length
+    assert np.abs(speed_second_derivative(d1, d2, d3)).max() < 1e-8 * length
+    _, u1, u2, u3 = off.path_derivatives(family, j, off.scaler.u_grid, 3)
+    assert np.abs(speed_second_derivative(u1, u2, u3)).max() > 100.0  # the primitives' u: not constant
+    empty = Scene.from_traffic(np.zeros((0, 2)), np.zeros(0), ego_lateral=0.0, ego_speed=12.0)
+    plans = [timing.profile(family, j, 14.0, empty, ego)[0] for timing in (on, off)]
+    curve = family.subset([j]).derivatives(np.linspace(0.0, 1.0, 40001), 0)[0][0]
+    for plan in plans:
+        gap = np.min(np.linalg.norm(np.stack([plan.x, plan.y], axis=1)[:, None, :] - curve[None], axis=-1), axis=1)
+        assert gap.max() < 0.01  # on the candidate's curve (the dense sampling's spacing is ~4 mm)
+        assert plan.v[0] == pytest.approx(12.0, abs=1e-3) and plan.v.max() <= 14.0 * (1.0 + 1e-2)
+    assert plans[0].t[-1] == pytest.approx(plans[1].t[-1], rel=0.05)  # the same path, about the same time
+    jerk = np.diff(plans[0].a) / np.diff(plans[0].t)  # between the grid points too (the u-parametrised plan of
+    assert np.abs(jerk).max() <= 1.05 * CFG.limits.jerk_max  # this candidate reaches ~2x jerk_max at its joints)
 
 
 def test_the_replan_admm_budget_is_an_anytime_bound_counted_when_spent():
