@@ -434,8 +434,10 @@ class CandidateSet:
         ``n_dense`` nodes per segment); the derivatives are the exact chain rule at that ``u``:
         ``u_s = S / q``, ``u_ss = -S^2 q' / q^3``, ``u_sss = -S^3 (q'' q - 3 q'^2) / q^5`` with ``q = |dX/du|``.
         """
-        if isinstance(max_order, bool) or not isinstance(max_order, (int, np.integer)) or not 0 <= max_order <= 3:
-            raise ValueError(f"max_order must be an integer in [0, 3], got {max_order!r}")
+        if isinstance(max_order, bool) or not isinstance(max_order, (int, np.integer)):
+            raise TypeError(f"max_order must be an integer, got {type(max_order).__name__}")
+        if not 0 <= max_order <= 3:
+            raise ValueError(f"max_order must be in [0, 3], got {max_order}")
         fraction = np.asarray(fraction, dtype=np.float64)
         if fraction.ndim != 1 or not np.all(np.isfinite(fraction)) or (
                 fraction.size and (fraction.min() < 0.0 or fraction.max() > 1.0)):

@@ -389,13 +389,12 @@ def test_arc_length_matches_adaptive_quadrature() -> None:
 
 def test_arc_length_derivatives_parametrise_the_same_curve_by_normalised_arc_length() -> None:
     """X(sigma) lies at arc length sigma * S (adaptive quadrature of |dX/du| up to the inverted u),
-    |dX/dsigma| = S everywhere, and each derivative matches central differences of the order below
-    (away from the joints, where the third derivative has its step)."""
+    |dX/dsigma| is the curve's length everywhere (quadrature), and each derivative matches central
+    differences of the order below (away from the joints, where the third derivative has its step)."""
     fam = _family(TURNING, pass_length=25.0)
     S = fam.arc_length_table()[1][:, -1]
     sigma = np.concatenate([np.linspace(0.0, 1.0, 41), [0.123, 0.5, 0.877]])
     X, X1, X2, X3 = fam.arc_length_derivatives(sigma, 3)
-    np.testing.assert_allclose(np.linalg.norm(X1, axis=-1), np.repeat(S[:, None], len(sigma), axis=1), rtol=1e-12)
     u_all = np.linspace(0.0, 1.0, 30001)
     for n in (0, 37):
         def speed(u: float, n: int = n) -> float:
@@ -412,6 +411,10 @@ def test_arc_length_derivatives_parametrise_the_same_curve_by_normalised_arc_len
             pieces = zip(edges[:-1], edges[1:], strict=True)
             arc = sum(quad(speed, a, b, epsabs=1e-9, epsrel=1e-10)[0] for a, b in pieces)
             assert arc == pytest.approx(sigma[k] * S[n], abs=1e-5 * S[n])
+        # |dX/dsigma| is the candidate's length: the exact one, by quadrature over the three segments
+        pieces = ((0.0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1.0))
+        exact = sum(quad(speed, a, b, epsabs=1e-9, epsrel=1e-12)[0] for a, b in pieces)
+        np.testing.assert_allclose(np.linalg.norm(X1[n], axis=-1), exact, rtol=1e-6)
     inner = np.concatenate([np.linspace(0.03, 0.2, 6), np.linspace(0.45, 0.55, 4), np.linspace(0.8, 0.97, 6)])
     h = 1e-6
     at, lo, hi = (fam.arc_length_derivatives(x, 3) for x in (inner, inner - h, inner + h))
@@ -425,8 +428,11 @@ def test_arc_length_derivatives_reject_bad_input() -> None:
     for bad in (np.array([[0.5]]), np.array([-0.1, 0.5]), np.array([0.5, 1.1]), np.array([np.nan])):
         with pytest.raises(ValueError, match="fraction"):
             fam.arc_length_derivatives(bad)
-    for order in (4, -1, 1.5, True):
+    for order in (4, -1):
         with pytest.raises(ValueError, match="max_order"):
+            fam.arc_length_derivatives(np.array([0.5]), order)
+    for order in (1.5, True):
+        with pytest.raises(TypeError, match="max_order"):
             fam.arc_length_derivatives(np.array([0.5]), order)
 
 

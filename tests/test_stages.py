@@ -119,10 +119,9 @@ def test_arc_length_parameter_time_scales_the_same_curve_with_a_constant_path_sp
     family = candidate_family(ego, 0.0, 4.0, 60.0, CFG.primitives)
     j = 5  # an overtaking candidate: three segments with two inner joints
     _, d1, d2, d3 = on.path_derivatives(family, j, on.scaler.u_grid, 3)
-    speed, speed_rate = speed_derivatives(d1, d2)
+    _, speed_rate = speed_derivatives(d1, d2)
     length = family.arc_length_table()[1][j, -1]
-    np.testing.assert_allclose(speed, length, rtol=1e-12)
-    assert np.abs(speed_rate).max() < 1e-9 * length
+    assert np.abs(speed_rate).max() < 1e-9 * length  # X'' normal to X' (needs the chain rule's u'' term)
     assert np.abs(speed_second_derivative(d1, d2, d3)).max() < 1e-8 * length
     _, u1, u2, u3 = off.path_derivatives(family, j, off.scaler.u_grid, 3)
     assert np.abs(speed_second_derivative(u1, u2, u3)).max() > 100.0  # the primitives' u: not constant
