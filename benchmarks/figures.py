@@ -388,7 +388,7 @@ def unscaled_trajectory(planner: Any, plan: Any, v0: float, a0: float = 0.0) -> 
     """The plan's path time-scaled to the cruise speed, ``v_target = 1 * desired_speed`` (eqs. 8-15)."""
     timing = planner.timing
     path = timing.path_derivatives(plan.family, plan.candidate, timing.scaler.u_grid, 3)
-    result = planner.timing.scaler.solve(path, v0=v0, a0=a0, v_target=planner.config.desired_speed)
+    result = timing.scaler.solve(path, v0=v0, a0=a0, v_target=planner.config.desired_speed)
     if not (result.success or result.feasible):
         raise RuntimeError(f"time scaling of the unscaled (s = 1) profile failed: {result.status}: {result.reason}")
     u_out = np.linspace(0.0, 1.0, planner.config.trajectory_samples)

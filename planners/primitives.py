@@ -442,9 +442,9 @@ class CandidateSet:
         if fraction.ndim != 1 or not np.all(np.isfinite(fraction)) or (
                 fraction.size and (fraction.min() < 0.0 or fraction.max() > 1.0)):
             raise ValueError("fraction must be a finite 1-D array in [0, 1]")
-        u_grid, s_table, ds_du = self._arc_length_nodes(_check_n_dense(n_dense))
-        length = s_table[:, -1:]
-        u = np.clip(_invert_monotone_rows(s_table / length, u_grid, length / ds_du, fraction), 0.0, 1.0)
+        u, total = self._u_at_arc_fraction(fraction, n_dense)
+        u = np.clip(u, 0.0, 1.0)
+        length = total[:, None]
         d = self._derivatives_unchecked(u, 3)
         x1, x2, x3 = d[1], d[2], d[3]
         q = np.sqrt(np.sum(x1 * x1, axis=-1))
@@ -508,17 +508,24 @@ class CandidateSet:
             raise ValueError(f"speed must be finite and > 0 m/s, got {speed}")
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 2:
             raise ValueError(f"n_samples must be an integer >= 2, got {n_samples!r}")
-        u_grid, s_table, ds_du = self._arc_length_nodes(_check_n_dense(n_dense))
-        length = s_table[:, -1]
         fraction = np.linspace(0.0, 1.0, n_samples)
-        # Normalised rows s / S in [0, 1]; the slope du/d(s/S) = S / (ds/du).
-        u = _invert_monotone_rows(s_table / length[:, None], u_grid, length[:, None] / ds_du, fraction)
+        u, length = self._u_at_arc_fraction(fraction, n_dense)
         position, d1 = self._derivatives_unchecked(u, 1)
         velocity = d1 * (speed / np.sqrt(d1[..., 0] ** 2 + d1[..., 1] ** 2))[..., None]
         t = fraction[None, :] * (length / speed)[:, None]
         return NominalTiming(
             t=t, u=u, position=position, velocity=velocity, arc_length=length, speed=float(speed)
         )
+
+    def _u_at_arc_fraction(self, fraction: np.ndarray, n_dense: int) -> tuple[np.ndarray, np.ndarray]:
+        """u (N, k) where each candidate has covered ``fraction`` (k,) of its arc length, and the lengths S (N,):
+        the arc-length table on ``n_dense`` nodes per segment, inverted by cubic Hermite interpolation of u(s)
+        (node slopes du/ds = 1 / |X'(u)| are exact)."""
+        u_grid, s_table, ds_du = self._arc_length_nodes(_check_n_dense(n_dense))
+        length = s_table[:, -1]
+        # Normalised rows s / S in [0, 1]; the slope du/d(s/S) = S / (ds/du).
+        u = _invert_monotone_rows(s_table / length[:, None], u_grid, length[:, None] / ds_du, fraction)
+        return u, length
 
 
 def _check_n_dense(n_dense: object) -> int:

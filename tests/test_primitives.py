@@ -374,17 +374,21 @@ def test_nominal_velocity_is_along_the_path() -> None:
     assert cos.min() > 1 - 1e-6
 
 
+def _quadrature_arc_length(fam: CandidateSet, n: int, u_end: float = 1.0, epsabs: float = 1e-10) -> float:
+    """Arc length of candidate n from u = 0 to ``u_end``: adaptive quadrature of |dX/du|, piecewise over the
+    segments (smooth within each)."""
+    def speed(u: float) -> float:
+        return float(np.linalg.norm(fam.derivatives(np.array([u]), 1)[1][n, 0]))
+
+    edges = [0.0] + [b for b in (1 / 3, 2 / 3) if b < u_end] + [u_end]
+    return sum(quad(speed, a, b, epsabs=epsabs, epsrel=1e-12)[0] for a, b in zip(edges[:-1], edges[1:], strict=True))
+
+
 def test_arc_length_matches_adaptive_quadrature() -> None:
     fam = _family(TURNING, pass_length=25.0)
     nt = fam.nominal_timing(15.0, 10)
     for n in (0, 1, 37, 80):
-
-        def speed(u: float, n: int = n) -> float:
-            return float(np.linalg.norm(fam.derivatives(np.array([u]), 1)[1][n, 0]))
-
-        pieces = ((0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1))  # smooth within each segment
-        exact = sum(quad(speed, a, b, epsabs=1e-10, epsrel=1e-12)[0] for a, b in pieces)
-        np.testing.assert_allclose(nt.arc_length[n], exact, rtol=1e-6)
+        np.testing.assert_allclose(nt.arc_length[n], _quadrature_arc_length(fam, n), rtol=1e-6)
 
 
 def test_arc_length_derivatives_parametrise_the_same_curve_by_normalised_arc_length() -> None:
@@ -397,9 +401,6 @@ def test_arc_length_derivatives_parametrise_the_same_curve_by_normalised_arc_len
     X, X1, X2, X3 = fam.arc_length_derivatives(sigma, 3)
     u_all = np.linspace(0.0, 1.0, 30001)
     for n in (0, 37):
-        def speed(u: float, n: int = n) -> float:
-            return float(np.linalg.norm(fam.derivatives(np.array([u]), 1)[1][n, 0]))
-
         dense = fam.derivatives(u_all, 0)[0][n]
         for k in (7, 20, 33, 41, 43):
             # the u of each sample: nearest point of a dense sampling, refined by Newton on the projection
@@ -407,14 +408,10 @@ def test_arc_length_derivatives_parametrise_the_same_curve_by_normalised_arc_len
             for _ in range(3):
                 p0, p1 = (d[n, 0] for d in fam.derivatives(np.array([u_k]), 1))
                 u_k = float(np.clip(u_k - (p0 - X[n, k]) @ p1 / (p1 @ p1), 0.0, 1.0))
-            edges = [0.0] + [b for b in (1 / 3, 2 / 3) if b < u_k] + [u_k]
-            pieces = zip(edges[:-1], edges[1:], strict=True)
-            arc = sum(quad(speed, a, b, epsabs=1e-9, epsrel=1e-10)[0] for a, b in pieces)
+            arc = _quadrature_arc_length(fam, n, u_k, epsabs=1e-9)
             assert arc == pytest.approx(sigma[k] * S[n], abs=1e-5 * S[n])
         # |dX/dsigma| is the candidate's length: the exact one, by quadrature over the three segments
-        pieces = ((0.0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1.0))
-        exact = sum(quad(speed, a, b, epsabs=1e-9, epsrel=1e-12)[0] for a, b in pieces)
-        np.testing.assert_allclose(np.linalg.norm(X1[n], axis=-1), exact, rtol=1e-6)
+        np.testing.assert_allclose(np.linalg.norm(X1[n], axis=-1), _quadrature_arc_length(fam, n), rtol=1e-6)
     inner = np.concatenate([np.linspace(0.03, 0.2, 6), np.linspace(0.45, 0.55, 4), np.linspace(0.8, 0.97, 6)])
     h = 1e-6
     at, lo, hi = (fam.arc_length_derivatives(x, 3) for x in (inner, inner - h, inner + h))
