@@ -111,8 +111,12 @@ class ExtensionConfig:
     # at most this fast (None: at once)
     comfort_deceleration: float = 3.5  # [m/s^2] braking beyond this (nuPlan's comfort bound is 4.05) is an emergency:
     # at once, jerk unlimited, counted in emergency_steps
-    arc_length_parameter: bool = False  # time-scale a candidate over its normalised arc length, not the
+    arc_length_parameter: bool = True  # time-scale a candidate over its normalised arc length, not the
     # primitives' u (the same curve; |X'| smooth across the joints, docs/speed.md)
+    partial_lane_change: bool = True  # the candidates' lane change out is only as long as the rest of the lateral
+    # move needs to be as gentle as a full one (planners.primitives.partial_lane_change_scale): a running pass
+    # already in the passing lane then leaves it sooner; the passing leg counts it towards the gain
+    min_lane_change_fraction: float = 0.3  # ... at least this fraction of the lane-change length
     verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
     # Plan keeping (an extension; docs/planner.md, "Plan keeping"): a stitched replan keeps the executing
     # SCP plan for a candidate that follows its path and target speed, instead of solving it again.
@@ -125,7 +129,7 @@ class ExtensionConfig:
     # once spent, the remaining candidates count as infeasible (counted in budget_exhausted); None: unbounded
 
     def __post_init__(self) -> None:
-        for flag in ("stitching", "plan_reuse", "arc_length_parameter"):
+        for flag in ("stitching", "plan_reuse", "arc_length_parameter", "partial_lane_change"):
             if not isinstance(getattr(self, flag), bool):
                 raise TypeError(f"ExtensionConfig.{flag} must be a bool, got {getattr(self, flag)!r}")
         if self.fallback_jerk is not None:
@@ -141,6 +145,7 @@ class ExtensionConfig:
             self,
             (
                 ("pass_margin", 0.0, 100.0),
+                ("min_lane_change_fraction", 0.05, 1.0),
                 ("min_passing_speed_gain", 0.0, 40.0),
                 ("running_passing_speed_gain", 0.0, 40.0),
                 ("side_switch_gain", 0.0, 40.0),

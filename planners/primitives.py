@@ -70,6 +70,7 @@ __all__ = [
     "prompt_lane_keeping",
     "prompt_return_reach",
     "candidate_family",
+    "partial_lane_change_scale",
     "class_of",
     "class_members",
     "n_classes",
@@ -659,13 +660,15 @@ def _three_segment_paths(ego: EgoState, joint_x: np.ndarray, joint_y: np.ndarray
 
 
 def _overtaking_joints(
-    ego: EgoState, y_pass: float, y_return: float, pass_length: float, config: PrimitiveConfig
+    ego: EgoState, y_pass: float, y_return: float, pass_length: float, config: PrimitiveConfig,
+    out_leg_scale: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     p_idx = np.repeat(np.arange(config.P), config.Q)
     q_idx = np.tile(np.arange(config.Q), config.P)
     lane_change = config.lane_change_lengths()[q_idx]
     y_leg = y_pass + config.lateral_offsets()[p_idx]
-    ends = np.stack([lane_change, lane_change + pass_length, 2.0 * lane_change + pass_length], axis=1)
+    out_leg = out_leg_scale * lane_change
+    ends = np.stack([out_leg, out_leg + pass_length, out_leg + lane_change + pass_length], axis=1)
     joint_x = ego.x + ends
     joint_y = np.stack([y_leg, y_leg, np.full_like(y_leg, y_return)], axis=1)
     return joint_x, joint_y, p_idx, q_idx
@@ -719,16 +722,71 @@ def prompt_lane_keeping(ego: EgoState, y_lane: float, config: PrimitiveConfig) -
     return lane_keeping_candidate(ego, y_lane, 3.0 * prompt_return_reach(ego.speed, config))
 
 
+# Second derivatives of the quintic Hermite basis on tau in [0, 1] for the start value, slope and
+# second derivative (end state zero): the lateral offset of a lane change along x in the small-angle
+# model of :func:`partial_lane_change_scale`.
+_HERMITE_TAU = np.linspace(0.0, 1.0, 101)
+_HERMITE_D2 = np.stack([
+    -60.0 * _HERMITE_TAU + 180.0 * _HERMITE_TAU**2 - 120.0 * _HERMITE_TAU**3,
+    -36.0 * _HERMITE_TAU + 96.0 * _HERMITE_TAU**2 - 60.0 * _HERMITE_TAU**3,
+    1.0 - 9.0 * _HERMITE_TAU + 18.0 * _HERMITE_TAU**2 - 10.0 * _HERMITE_TAU**3,
+])
+_LANE_CHANGE_PEAK = float(np.abs(_HERMITE_D2[0]).max())  # 5.77: peak |y''| L^2 / shift of a full change
+
+
+def partial_lane_change_scale(
+    offset: float, slope: float, curvature: float, lane_width: float, config: PrimitiveConfig, min_fraction: float
+) -> float:
+    """Length fraction of the lane changes out that brings the ego from its lateral state to the target lane.
+
+    The ego is ``offset`` [m] beside the target lane centre, moving across it with ``slope`` dy/dx
+    (tan of the course) and ``curvature`` [1/m]. In the small-angle model the rest of a lane change
+    over a length ``L`` is the quintic Hermite curve from (offset, slope, curvature) to a passing
+    leg (the lane centre plus each of the ``P`` lateral perturbations of ``config``) with zero slope
+    and curvature; its peak curvature is ``max |y''|`` over the legs. The result is the
+    smallest ``L / lc_min`` (``lc_min`` the shortest lane-change length of ``config``) whose peak
+    curvature is within that of a full lane change of one ``lane_width`` over ``lc_min`` (or the
+    start curvature, where that is sharper), clipped to
+    [``min_fraction``, 1]: 1 for a lane change from rest at a lane centre (the primitives unchanged),
+    sqrt(offset / lane_width) from rest part-way, longer when the ego still moves across.
+    """
+    values = [_check_finite(v, name) for v, name in ((offset, "offset"), (slope, "slope"), (curvature, "curvature"))]
+    lane_width = _check_finite(lane_width, "lane_width", positive=True)
+    min_fraction = _check_finite(min_fraction, "min_fraction", positive=True)
+    if min_fraction > 1.0:
+        raise ValueError(f"min_fraction must be in (0, 1], got {min_fraction}")
+    if not isinstance(config, PrimitiveConfig):
+        raise TypeError(f"config must be a PrimitiveConfig, got {type(config).__name__}")
+    lc_min = config.lane_change_length_range[0]
+    fractions = np.linspace(min_fraction, 1.0, 40)
+    length = fractions * lc_min
+    offset, h, k = values
+    # The passing legs lie at the perturbation offsets around the lane centre; |y''| is convex in
+    # the start offset d, so the two outermost legs bound every candidate.
+    lateral = config.lateral_offsets()
+    d = offset - np.array([lateral.min(), lateral.max()])
+    # |y''(tau)| = |d H0'' + h L H1'' + k L^2 H2''| / L^2 for each length L (axis 0) and leg (axis 1).
+    d2 = (d[None, :, None] * _HERMITE_D2[0] + (h * length)[:, None, None] * _HERMITE_D2[1]
+          + (k * length**2)[:, None, None] * _HERMITE_D2[2])
+    peak = np.abs(d2).max(axis=(1, 2)) / length**2
+    # The start curvature is given: the curve may be as sharp as it at the start, no sharper.
+    bound = max(_LANE_CHANGE_PEAK * lane_width / lc_min**2, abs(k))
+    ok = peak <= bound * (1.0 + 1e-9)
+    return float(fractions[np.argmax(ok)]) if ok.any() else 1.0
+
+
 def candidate_family(
     ego: EgoState, y_lane: float, y_pass: float, pass_length: float, config: PrimitiveConfig,
-    prompt_return: bool = False,
+    prompt_return: bool = False, out_leg_scale: float = 1.0,
 ) -> CandidateSet:
     """Lane keeping (index 0) + the N overtaking candidates back to ``y_lane`` (j -> j + 1); section III-A.
 
     The lane-keeping candidate reaches ``y_lane`` after a third of its length, or with
     ``prompt_return`` after ``LANE_KEEP_RETURN_TIME`` at the ego speed (at least half the shortest
     lane change, so a near-standstill start-up gets a drivable curve; at most the longest),
-    however long the pass leg is.
+    however long the pass leg is. ``out_leg_scale`` in (0, 1] shortens every overtaking
+    candidate's lane change out to that fraction of its lane-change length (the return keeps the
+    full length; see :func:`partial_lane_change_scale`).
     """
     _check_ego(ego)
     y_lane = _check_finite(y_lane, "y_lane")
@@ -739,9 +797,12 @@ def candidate_family(
     keep = config.lane_keep_length
     if keep is None:
         keep = 2.0 * config.lane_change_length_range[1] + pass_length
+    out_leg_scale = _check_finite(out_leg_scale, "out_leg_scale", positive=True)
+    if out_leg_scale > 1.0:
+        raise ValueError(f"out_leg_scale must be in (0, 1], got {out_leg_scale}")
     reach = prompt_return_reach(ego.speed, config) if prompt_return else None
     keep_x, keep_y = _lane_keeping_joints(ego, y_lane, float(keep), reach=reach)
-    over_x, over_y, p_idx, q_idx = _overtaking_joints(ego, y_pass, y_lane, pass_length, config)
+    over_x, over_y, p_idx, q_idx = _overtaking_joints(ego, y_pass, y_lane, pass_length, config, out_leg_scale)
     # One spline build for the whole family: cheaper than building two sets and concatenating.
     cp = _three_segment_paths(ego, np.concatenate([keep_x, over_x]), np.concatenate([keep_y, over_y]))
     kind = np.concatenate([[LANE_KEEP], np.full(config.n_overtaking, OVERTAKE)])

@@ -35,7 +35,7 @@ from planners.behaviour import Assessment
 from planners.config import PlannerConfig
 from planners.evaluation import CandidateEvaluation, Profile
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH
-from planners.primitives import OVERTAKE, CandidateSet, candidate_family
+from planners.primitives import OVERTAKE, CandidateSet, candidate_family, partial_lane_change_scale
 from planners.rules import platoon_end, side_switch
 from planners.scene import Scene
 from planners.screening import candidate_scales, overtake_admissible
@@ -50,6 +50,7 @@ __all__ = [
     "beyond_platoon",
     "evaluate_situation",
     "overtake_wanted",
+    "out_leg_scale",
     "overtaken_vehicle",
     "pass_length",
 ]
@@ -119,12 +120,14 @@ def beyond_platoon(scene: Scene, front: int | None, home_y: float) -> np.ndarray
 
 
 def pass_length(scene: Scene, front: int | None, v_nom: float, offset_to_pass_lane: float,
-                config: PlannerConfig) -> float:
+                config: PlannerConfig, out_scale: float | None = None) -> float:
     """Length [m] of the passing leg so the ego is ``pass_margin`` ahead of the overtaken vehicle before returning.
 
     The ego covers the lane change out (at least its shortest length, none once it is in the
-    passing lane) plus the passing leg while gaining ``x_front + L + margin`` on the overtaken
-    vehicle at the relative speed ``v_nom - v_front``; infinite when it is not slower.
+    passing lane; with ``out_scale``, the shortest lane change out of
+    ``extensions.partial_lane_change``: ``out_scale`` x the shortest length) plus the passing leg
+    while gaining ``x_front + L + margin`` on the overtaken vehicle at the relative speed
+    ``v_nom - v_front``; infinite when it is not slower.
     """
     lc_min = config.primitives.lane_change_length_range[0]
     if front is None:
@@ -133,8 +136,20 @@ def pass_length(scene: Scene, front: int | None, v_nom: float, offset_to_pass_la
     if closing < 0.5:
         return math.inf
     gain = scene.position[front, 0] + VEHICLE_LENGTH + config.extensions.pass_margin
-    out_leg = lc_min * min(abs(offset_to_pass_lane) / LANE_WIDTH, 1.0)
+    out_leg = lc_min * min(abs(offset_to_pass_lane) / LANE_WIDTH, 1.0) if out_scale is None else lc_min * out_scale
     return float(max(v_nom * gain / closing - out_leg, 10.0))
+
+
+def out_leg_scale(ctx: SearchContext, pass_lane: int) -> float:
+    """Length fraction of the candidates' lane change out (``extensions.partial_lane_change``,
+    :func:`planners.primitives.partial_lane_change_scale` from the ego's lateral state towards
+    ``pass_lane``); 1 with the extension off."""
+    ext = ctx.config.extensions
+    if not ext.partial_lane_change:
+        return 1.0
+    ego = ctx.ego
+    return partial_lane_change_scale(ego.y - LANE_WIDTH * pass_lane, math.tan(ego.heading), ego.curvature,
+                                     LANE_WIDTH, ctx.config.primitives, ext.min_lane_change_fraction)
 
 
 def overtake_wanted(ctx: SearchContext, front: int | None) -> bool:
@@ -272,7 +287,8 @@ def _screen(
     length), so it drops behind a vehicle still alongside.
     """
     scene, cfg = ctx.scene, ctx.config
-    length = pass_length(scene, front, v_nom, pass_offset, cfg)
+    out_scale = out_leg_scale(ctx, pass_lane) if cfg.extensions.partial_lane_change else None
+    length = pass_length(scene, front, v_nom, pass_offset, cfg, out_scale)
     family = candidate_family(
         ctx.ego,
         home_y,
@@ -280,6 +296,7 @@ def _screen(
         min(length, 1000.0),
         cfg.primitives,
         prompt_return=not ctx.running_overtake,
+        out_leg_scale=1.0 if out_scale is None else out_scale,
     )
     searched = _searched(ctx, family)
     s_res = np.full(len(family), np.nan)

@@ -22,7 +22,7 @@ from planners.time_scaling import TimeScaler, speed_guess
 from planners.trajectory import EgoState, TimedTrajectory
 from planners.verification import PLAN_CHECK_SHRINK, oriented_trajectory_collides, trajectory_collides
 
-__all__ = ["EASE_TOLERANCE", "CandidateTiming", "Profile"]
+__all__ = ["BRAKING_GUESS_SHARE", "EASE_TOLERANCE", "SLOWING_GUESS_MARGIN", "CandidateTiming", "Profile"]
 
 _Timed = tuple[TimedTrajectory, float, int, float]
 """A converged SCP plan of a replan (or the rest of one), the target speed it was solved for, its
@@ -31,6 +31,14 @@ candidate's kind and its age [s] (the time since it was solved; plan_reuse)."""
 EASE_TOLERANCE = 0.05
 """[m/s^2] a start braking this much beyond ``ax_max`` is eased into eq. (14)'s bounds by a jerk-limited
 profile (:meth:`CandidateTiming.profile`) instead of being projected onto them in one step."""
+
+
+SLOWING_GUESS_MARGIN = 0.5
+"""[m/s] a candidate time-scaled to a target this much below the start speed gets a braking initial guess
+(:meth:`CandidateTiming._initial_speed`)."""
+BRAKING_GUESS_SHARE = 0.75
+"""That guess brakes at this share of ``ax_max`` and of ``jerk_max``: inside eq. (14) and the jerk bound by
+more than the polynomial fit's error (at the full bounds the fitted guess violated them by 40 %)."""
 
 
 class CandidateTiming:
@@ -117,7 +125,7 @@ class CandidateTiming:
         self.solves += 1
         budget = None if self.admm_left is None else min(self.admm_left, self.scaler.config.admm_budget)
         result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target, start_jerk=start_jerk, admm_budget=budget,
-                                    initial_speed=self.guess)
+                                    initial_speed=self._initial_speed(family, j, v0, a0, v_target))
         if self.admm_left is not None:
             self.admm_left -= result.admm_iterations
         if not (result.success or result.feasible):
@@ -133,6 +141,23 @@ class CandidateTiming:
             # may be kept by the next replans
             self._timed.append((traj, v_target, int(family.kind[j]), 0.0))
         return traj, False
+
+    def _initial_speed(self, family: CandidateSet, j: int, v0: float, a0: float,
+                       v_target: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The SCP's initial speed guess for candidate ``j``: from a start more than ``SLOWING_GUESS_MARGIN``
+        above ``v_target`` (e.g. after a velocity-obstacle scale s < 1) a jerk-limited brake down to
+        ``v_target`` along the candidate (:data:`BRAKING_GUESS_SHARE`); else the replan's guess
+        (:attr:`guess`, the stitched plan's speed). The solver still keeps the constant-speed guess where
+        that one is better. From the constant-speed start the Fig. 9 plan's inexact first QPs found no step
+        that decreased the merit, and the capped iterate kept the start speed for the whole plan,
+        faster than the velocity obstacle had admitted."""
+        if v0 <= v_target + SLOWING_GUESS_MARGIN:
+            return self.guess
+        lim = self.config.limits
+        jerk = None if lim.jerk_max is None else BRAKING_GUESS_SHARE * lim.jerk_max
+        brake = braking_trajectory(self._path_xy(family, j), v0, min(a0, 0.0), BRAKING_GUESS_SHARE * lim.ax_max,
+                                   v_target, jerk)
+        return speed_guess(brake, 0.0)
 
     def _kept_plan(self, family: CandidateSet, j: int, v_target: float) -> _Timed | None:
         """:attr:`keepable` (the executing plan's rest) if candidate ``j`` follows it: a candidate of the

@@ -21,6 +21,7 @@ from planners.primitives import (
     lane_keeping_candidate,
     n_classes,
     overtaking_candidates,
+    partial_lane_change_scale,
 )
 from planners.trajectory import EgoState
 
@@ -531,3 +532,84 @@ def test_prompt_return_lane_keeping_reaches_the_lane_within_the_return_time(spee
     first = xy_prompt[0, np.argmax(on_lane), 0] - ego.x
     assert first == pytest.approx(reach, abs=0.5) and on_lane[np.argmax(on_lane):].all()
     assert np.abs(xy_slow[0, xy_slow[0, :, 0] < ego.x + 150.0, 1] - Y_LANE).min() > 0.05  # the slow drift
+
+
+# ----------------------------------------------------------------------------------------------
+# Partial lane change out (extensions.partial_lane_change)
+# ----------------------------------------------------------------------------------------------
+
+
+def _out_leg_peak_curvature(fam: CandidateSet) -> np.ndarray:
+    """Peak |curvature| of each overtaking candidate's lane change out (segment 1), on a fine grid."""
+    _, kappa = fam.subset(np.flatnonzero(fam.kind == OVERTAKE)).heading_curvature(np.linspace(0.0, 1.0 / 3.0, 801))
+    return np.abs(kappa).max(axis=1)
+
+
+def test_out_leg_scale_one_is_the_paper_family_and_a_fraction_shortens_only_the_lane_change_out() -> None:
+    config = PrimitiveConfig()
+    full = _family(TURNING, config)
+    np.testing.assert_array_equal(
+        candidate_family(TURNING, Y_LANE, Y_PASS, PASS_LENGTH, config, out_leg_scale=1.0).control_points,
+        full.control_points)
+    short = candidate_family(TURNING, Y_LANE, Y_PASS, PASS_LENGTH, config, out_leg_scale=0.4)
+    lengths = config.lane_change_lengths()[short.longitudinal_index[1:]]
+    joints = short.control_points[1:, :, -1, 0] - TURNING.x  # x of joints 1..3
+    np.testing.assert_allclose(joints[:, 0], 0.4 * lengths)
+    np.testing.assert_allclose(joints[:, 1] - joints[:, 0], PASS_LENGTH)
+    np.testing.assert_allclose(joints[:, 2] - joints[:, 1], lengths)
+    np.testing.assert_array_equal(short.control_points[0], full.control_points[0])  # lane keeping unchanged
+    for bad in (0.0, -0.5, 1.5, math.nan):
+        with pytest.raises(ValueError, match="out_leg_scale"):
+            candidate_family(TURNING, Y_LANE, Y_PASS, PASS_LENGTH, config, out_leg_scale=bad)
+
+
+def test_partial_lane_change_scale_is_one_from_a_lane_centre_and_the_square_root_of_the_share_from_rest() -> None:
+    """From rest the peak curvature of a change over L grows with shift / L^2: a change of a share f
+    of the lane width (to the farthest passing leg) is as gentle over sqrt(f) of the length."""
+    config = PrimitiveConfig()
+    half_span = 0.5 * config.lateral_span
+    assert partial_lane_change_scale(-LANE_WIDTH, 0.0, 0.0, LANE_WIDTH, config, 0.3) == 1.0
+    step = 0.7 / 39  # the fraction grid of [0.3, 1]
+    for offset in (0.3, 1.0, 2.0, -1.5):
+        expected = math.sqrt((abs(offset) + half_span) / LANE_WIDTH)
+        got = partial_lane_change_scale(offset, 0.0, 0.0, LANE_WIDTH, config, 0.3)
+        assert expected <= got <= expected + step
+    # Still moving away from the passing lane needs a longer change; towards it a shorter one.
+    at_rest = partial_lane_change_scale(1.0, 0.0, 0.0, LANE_WIDTH, config, 0.3)
+    assert partial_lane_change_scale(1.0, 0.05, 0.0, LANE_WIDTH, config, 0.3) > at_rest
+    assert partial_lane_change_scale(1.0, -0.02, 0.0, LANE_WIDTH, config, 0.3) < at_rest
+    assert partial_lane_change_scale(0.0, 0.0, 0.0, LANE_WIDTH, config, 0.5) >= 0.5  # the floor
+
+
+def test_a_partial_lane_change_out_is_never_sharper_than_a_full_one() -> None:
+    """Property, on the real C2 candidates (not the small-angle model): over random lateral states
+    near and in the passing lane, every shortened lane change out peaks at no more curvature than
+    the full lane change from the home-lane centre (or the ego's own start curvature)."""
+    config = PrimitiveConfig()
+    rng = np.random.default_rng(7)
+    shortened = 0
+    for _ in range(150):
+        pass_length = float(rng.uniform(10.0, 120.0))
+        full = _out_leg_peak_curvature(_family(STRAIGHT, config, pass_length)).max()
+        ego = EgoState(x=0.0, y=Y_PASS + float(rng.uniform(-1.5, 4.0)), heading=float(rng.uniform(-0.15, 0.15)),
+                       speed=15.0, curvature=float(rng.uniform(-0.01, 0.01)))
+        scale = partial_lane_change_scale(ego.y - Y_PASS, math.tan(ego.heading), ego.curvature, LANE_WIDTH,
+                                          config, 0.3)
+        if scale == 1.0:
+            continue
+        shortened += 1
+        fam = candidate_family(ego, Y_LANE, Y_PASS, pass_length, config, out_leg_scale=scale)
+        assert _out_leg_peak_curvature(fam).max() <= max(full, abs(ego.curvature)) * (1.0 + 1e-6)
+    assert shortened > 60
+
+
+def test_partial_lane_change_scale_rejects_bad_input() -> None:
+    config = PrimitiveConfig()
+    with pytest.raises(ValueError, match="min_fraction"):
+        partial_lane_change_scale(1.0, 0.0, 0.0, LANE_WIDTH, config, 1.5)
+    with pytest.raises(ValueError, match="offset"):
+        partial_lane_change_scale(math.nan, 0.0, 0.0, LANE_WIDTH, config, 0.3)
+    with pytest.raises(ValueError, match="lane_width"):
+        partial_lane_change_scale(1.0, 0.0, 0.0, 0.0, config, 0.3)
+    with pytest.raises(TypeError, match="config"):
+        partial_lane_change_scale(1.0, 0.0, 0.0, LANE_WIDTH, {"P": 8}, 0.3)  # type: ignore[arg-type]

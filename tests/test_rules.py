@@ -5,6 +5,7 @@ a Scene in, a decision out. Also the rule switches, the nested config and the pa
 from __future__ import annotations
 
 import ast
+import math
 import re
 from pathlib import Path
 from types import SimpleNamespace
@@ -19,7 +20,7 @@ from planners import rules as R
 from planners.fallback import follow_speed, gap_follow_speed
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, single_observation
 from planners.screening import candidate_scales
-from planners.search import SearchContext, overtaken_vehicle
+from planners.search import SearchContext, out_leg_scale, overtaken_vehicle, pass_length
 from planners.trajectory import EgoState
 
 REPO = Path(__file__).resolve().parents[1]
@@ -101,6 +102,28 @@ def _ctx(scene, front_passed=False, rules=None, running=True):
     cfg = CFG if rules is None else CFG.with_rules(rules)
     return SearchContext(scene=scene, assessment=None, ego=None, config=cfg, semi_axes=np.ones(2), home_lane=0,
                          timing=None, selector=None, running_overtake=running, front_passed=front_passed)
+
+
+def test_partial_lane_change_shortens_the_lane_change_out_and_counts_it_towards_the_gain():
+    """extensions.partial_lane_change (default on): an ego at rest in the passing lane gets lane changes
+    out of about sqrt(share) of their length (share: to the farthest passing leg, half the lateral
+    span), and the passing leg is shorter by the shortest of them; off, both are the paper's."""
+    off = PlannerConfig.from_dict({"extensions": {"partial_lane_change": False}})
+    scene = _scene([[6.0, 0.0]], [9.0], ego_lateral=LANE_WIDTH, ego_speed=15.0)
+    ego = EgoState(x=0.0, y=LANE_WIDTH, heading=0.0, speed=15.0)
+
+    def ctx(cfg):
+        return SearchContext(scene=scene, assessment=None, ego=ego, config=cfg, semi_axes=np.ones(2), home_lane=0,
+                             timing=None, selector=None, running_overtake=True)
+
+    assert out_leg_scale(ctx(off), 1) == 1.0
+    scale = out_leg_scale(ctx(CFG), 1)
+    share = 0.5 * CFG.primitives.lateral_span / LANE_WIDTH
+    assert math.sqrt(share) <= scale <= math.sqrt(share) + 0.02
+    lc_min = CFG.primitives.lane_change_length_range[0]
+    needed = 15.0 * (6.0 + VEHICLE_LENGTH + EXT.pass_margin) / (15.0 - 9.0)
+    assert pass_length(scene, 0, 15.0, 0.0, off) == pytest.approx(needed)  # in the lane: no credit
+    assert pass_length(scene, 0, 15.0, 0.0, CFG, scale) == pytest.approx(needed - scale * lc_min)
 
 
 def test_after_the_pass_the_platoon_starts_at_the_vehicle_passed_last():

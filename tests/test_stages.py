@@ -110,11 +110,11 @@ def test_candidate_timing_reaches_the_target_and_counts_solves():
 
 
 def test_arc_length_parameter_time_scales_the_same_curve_with_a_constant_path_speed():
-    """extensions.arc_length_parameter: the scaler gets the candidate over its normalised arc length
+    """extensions.arc_length_parameter (default on): the scaler gets the candidate over its normalised arc length
     (|X'| = its length, so d|X'|/du and d^2|X'|/du^2 vanish, where the primitives' u has a step in the
     latter at the joints), and the timed plan runs along the same curve as with the primitives' u."""
-    on_cfg = PlannerConfig.from_dict({"extensions": {"arc_length_parameter": True}})
-    on, off = CandidateTiming(on_cfg, ellipse_semi_axes(0.0, 0.0)), CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0))
+    off_cfg = PlannerConfig.from_dict({"extensions": {"arc_length_parameter": False}})
+    on, off = CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0)), CandidateTiming(off_cfg, ellipse_semi_axes(0.0, 0.0))
     ego = EgoState(x=0.0, y=0.0, heading=0.0, speed=12.0)
     family = candidate_family(ego, 0.0, 4.0, 60.0, CFG.primitives)
     j = 5  # an overtaking candidate: three segments with two inner joints
