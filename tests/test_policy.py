@@ -397,7 +397,9 @@ def test_vo_judges_home_lane_traffic_beyond_the_overtaken_platoon_on_the_preview
     [
         ("overtake-dense-v0", 10006, False),  # the return leg's nominal timing drove into a slow car beyond the gap
         ("overtake-dense-v0", 10003, None),  # a car alongside in the adjacent lane for the first 20 s
-        ("overtake-dense-v0", 10014, True),  # returned into a closing gap and was run into from behind
+        ("overtake-dense-v0", 10014, None),  # returned into a closing gap and was run into from behind (passed two
+        # lanes over until session 15; with the partial lane change out it passes in the adjacent lane)
+        ("overtake-dense-v0", 10016, True),  # no feasible pass in the adjacent lanes: a pass two lanes over
         ("overtake-twoway-v0", 10048, False),  # a start-up at 1-2 m/s took 20 s (SCP tie-breaker), time-out
     ],
 )
