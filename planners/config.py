@@ -117,6 +117,9 @@ class ExtensionConfig:
     # move needs to be as gentle as a full one (planners.primitives.partial_lane_change_scale): a running pass
     # already in the passing lane then leaves it sooner; the passing leg counts it towards the gain
     min_lane_change_fraction: float = 0.3  # ... at least this fraction of the lane-change length
+    merge_offset: float | None = None  # [m] a vehicle this far off its lane centre is also predicted in the
+    # neighbouring lane it is off towards, by the velocity obstacle and the plan check (Scene.collision_traffic;
+    # a lane change the prediction along the road does not show); None: off
     verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
     # Plan keeping (an extension; docs/planner.md, "Plan keeping"): a stitched replan keeps the executing
     # SCP plan for a candidate that follows its path and target speed, instead of solving it again.
@@ -134,6 +137,8 @@ class ExtensionConfig:
                 raise TypeError(f"ExtensionConfig.{flag} must be a bool, got {getattr(self, flag)!r}")
         if self.fallback_jerk is not None:
             _check_ranges(self, (("fallback_jerk", 0.1, 1000.0),))
+        if self.merge_offset is not None:
+            _check_ranges(self, (("merge_offset", 0.1, 2.0),))
         budget = self.replan_admm_budget
         if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int) or not 1 <= budget <= 10**7):
             raise ValueError(f"ExtensionConfig.replan_admm_budget must be None or an integer in [1, 10000000], "

@@ -84,6 +84,28 @@ class Scene:
         """(n,) the vehicles alongside the ego (centres within ``L + margin`` along x) in ``lane``."""
         return self.in_lane(LANE_WIDTH * lane) & (np.abs(self.position[:, 0]) < VEHICLE_LENGTH + margin)
 
+    def collision_traffic(self, merge_offset: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The traffic the collision checks predict: positions (m, 2), velocities (m, 2) and, per row, the
+        index of the observed vehicle it comes from. With ``merge_offset`` [m] (``extensions.merge_offset``)
+        every vehicle more than that off its lane centre is also predicted at the centre of the
+        neighbouring lane it is off towards: a lane change, which the constant-velocity prediction
+        along the road does not show (the observation has no lateral velocity). None: the observed
+        vehicles only."""
+        n = len(self.position)
+        index = np.arange(n)
+        if merge_offset is None or n == 0:
+            return self.position, self.velocity, index
+        lane = np.round(self.position[:, 1] / LANE_WIDTH)
+        off = self.position[:, 1] - LANE_WIDTH * lane
+        target = lane + np.sign(off)
+        merging = np.flatnonzero((np.abs(off) > merge_offset) & (target >= 0) & (target < self.lanes_count))
+        if merging.size == 0:
+            return self.position, self.velocity, index
+        copies = self.position[merging].copy()
+        copies[:, 1] = LANE_WIDTH * target[merging]
+        return (np.concatenate([self.position, copies]), np.concatenate([self.velocity, self.velocity[merging]]),
+                np.concatenate([index, merging]))
+
     def passed(self, vehicle: int | None, margin: float) -> bool:
         """Whether the ego is ``L + margin`` ahead of ``vehicle`` (True when there is none)."""
         return vehicle is None or float(self.position[vehicle, 0]) < -(VEHICLE_LENGTH + margin)

@@ -300,14 +300,15 @@ def _screen(
     )
     searched = _searched(ctx, family)
     s_res = np.full(len(family), np.nan)
+    position, velocity, source = scene.collision_traffic(cfg.extensions.merge_offset)
     s_res[searched] = candidate_scales(
         family.subset(searched),
-        scene.position,
-        scene.velocity,
+        position,
+        velocity,
         ctx.semi_axes,
         v_nom,
         cfg,
-        preview_only=beyond_platoon(scene, front, home_y),
+        preview_only=beyond_platoon(scene, front, home_y)[source],
     )
     if not math.isfinite(length):  # the front vehicle is not slower: nothing to overtake
         s_res[family.kind == OVERTAKE] = np.nan

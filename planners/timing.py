@@ -200,8 +200,9 @@ class CandidateTiming:
         an overtaking plan) or over ``plan_check_horizon`` (lane keeping, which the VO judges on
         its preview only and every replan revisits)."""
         ext = self.config.extensions
+        position, velocity, _ = scene.collision_traffic(ext.merge_offset)
         if ext.verification == "oriented":
             horizon = math.inf if whole else ext.plan_check_horizon
-            return not oriented_trajectory_collides(traj, scene.position, scene.velocity, self.position_sigma,
+            return not oriented_trajectory_collides(traj, position, velocity, self.position_sigma,
                                                     self.config.vo.k_sigma, horizon)
-        return not trajectory_collides(traj, scene.position, scene.velocity, self.check_axes, ext.plan_check_horizon)
+        return not trajectory_collides(traj, position, velocity, self.check_axes, ext.plan_check_horizon)

@@ -266,3 +266,29 @@ def test_plan_reuse_keeps_a_followed_plan_until_it_fails_verification_or_the_tar
     assert off.solves == 2 and off.kept == 0  # plan_reuse is off by default
     with pytest.raises(TypeError, match="plan_reuse"):
         PlannerConfig.from_dict({"extensions": {"plan_reuse": 1}})
+
+
+def test_merge_offset_predicts_a_vehicle_off_its_lane_centre_in_the_lane_it_is_moving_towards():
+    """extensions.merge_offset (opt-in): a vehicle more than the offset off its lane centre is also
+    predicted at the centre of the neighbouring lane it is off towards (a lane change); then a plan
+    into that lane beside it fails the plan check, which it passes with the observed vehicles only."""
+    pos = np.array([[6.0, 6.8], [30.0, 4.3], [50.0, -1.3]])  # merging towards lane 1; on its lane; off the road edge
+    scene = Scene.from_traffic(pos, np.array([12.0, 12.0, 12.0]), ego_lateral=0.0, ego_speed=12.0, lanes_count=3)
+    position, velocity, source = scene.collision_traffic(1.0)
+    assert source.tolist() == [0, 1, 2, 0]
+    np.testing.assert_allclose(position[3], [6.0, 4.0])
+    np.testing.assert_allclose(velocity[3], velocity[0])
+    same = scene.collision_traffic(None)
+    assert same[0] is scene.position and same[2].tolist() == [0, 1, 2]
+    assert scene.collision_traffic(1.5)[2].tolist() == [0, 1, 2]
+    # A lane change from lane 0 into lane 1 at the merging car's speed, 6 m behind it.
+    t = np.linspace(0.0, 4.0, 41)
+    y = 4.0 * np.clip(t / 3.0, 0.0, 1.0)
+    traj = TimedTrajectory(t=t, x=12.0 * t, y=y, heading=np.zeros_like(t), v=np.full_like(t, 12.0), a=np.zeros_like(t),
+                           yaw_rate=np.zeros_like(t))
+    plain = CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0))
+    merge_cfg = PlannerConfig.from_dict({"extensions": {"merge_offset": 1.0}})
+    merging = CandidateTiming(merge_cfg, ellipse_semi_axes(0.0, 0.0))
+    assert plain.verified(traj, scene) and not merging.verified(traj, scene)
+    with pytest.raises(ValueError, match="merge_offset"):
+        PlannerConfig.from_dict({"extensions": {"merge_offset": 0.0}})
