@@ -732,6 +732,7 @@ _HERMITE_D2 = np.stack([
     1.0 - 9.0 * _HERMITE_TAU + 18.0 * _HERMITE_TAU**2 - 10.0 * _HERMITE_TAU**3,
 ])
 _LANE_CHANGE_PEAK = float(np.abs(_HERMITE_D2[0]).max())  # 5.77: peak |y''| L^2 / shift of a full change
+_OUT_LEG_FRACTIONS = 40  # length fractions tried by partial_lane_change_scale, uniform on [min_fraction, 1]
 
 
 def partial_lane_change_scale(
@@ -758,7 +759,7 @@ def partial_lane_change_scale(
     if not isinstance(config, PrimitiveConfig):
         raise TypeError(f"config must be a PrimitiveConfig, got {type(config).__name__}")
     lc_min = config.lane_change_length_range[0]
-    fractions = np.linspace(min_fraction, 1.0, 40)
+    fractions = np.linspace(min_fraction, 1.0, _OUT_LEG_FRACTIONS)
     length = fractions * lc_min
     offset, h, k = values
     # The passing legs lie at the perturbation offsets around the lane centre; |y''| is convex in
@@ -769,7 +770,7 @@ def partial_lane_change_scale(
     d2 = (d[None, :, None] * _HERMITE_D2[0] + (h * length)[:, None, None] * _HERMITE_D2[1]
           + (k * length**2)[:, None, None] * _HERMITE_D2[2])
     peak = np.abs(d2).max(axis=(1, 2)) / length**2
-    # The start curvature is given: the curve may be as sharp as it at the start, no sharper.
+    # The start curvature is given: the curve may be as sharp as that at its start, no sharper.
     bound = max(_LANE_CHANGE_PEAK * lane_width / lc_min**2, abs(k))
     ok = peak <= bound * (1.0 + 1e-9)
     return float(fractions[np.argmax(ok)]) if ok.any() else 1.0

@@ -140,13 +140,14 @@ def pass_length(scene: Scene, front: int | None, v_nom: float, offset_to_pass_la
     return float(max(v_nom * gain / closing - out_leg, 10.0))
 
 
-def out_leg_scale(ctx: SearchContext, pass_lane: int) -> float:
+def out_leg_scale(ctx: SearchContext, pass_lane: int) -> float | None:
     """Length fraction of the candidates' lane change out (``extensions.partial_lane_change``,
     :func:`planners.primitives.partial_lane_change_scale` from the ego's lateral state towards
-    ``pass_lane``); 1 with the extension off."""
+    ``pass_lane``); None with the extension off (the paper's full lane changes, and
+    :func:`pass_length`'s credit of the lateral share)."""
     ext = ctx.config.extensions
     if not ext.partial_lane_change:
-        return 1.0
+        return None
     ego = ctx.ego
     return partial_lane_change_scale(ego.y - LANE_WIDTH * pass_lane, math.tan(ego.heading), ego.curvature,
                                      LANE_WIDTH, ctx.config.primitives, ext.min_lane_change_fraction)
@@ -287,7 +288,7 @@ def _screen(
     length), so it drops behind a vehicle still alongside.
     """
     scene, cfg = ctx.scene, ctx.config
-    out_scale = out_leg_scale(ctx, pass_lane) if cfg.extensions.partial_lane_change else None
+    out_scale = out_leg_scale(ctx, pass_lane)
     length = pass_length(scene, front, v_nom, pass_offset, cfg, out_scale)
     family = candidate_family(
         ctx.ego,

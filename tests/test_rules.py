@@ -116,7 +116,7 @@ def test_partial_lane_change_shortens_the_lane_change_out_and_counts_it_towards_
         return SearchContext(scene=scene, assessment=None, ego=ego, config=cfg, semi_axes=np.ones(2), home_lane=0,
                              timing=None, selector=None, running_overtake=True)
 
-    assert out_leg_scale(ctx(off), 1) == 1.0
+    assert out_leg_scale(ctx(off), 1) is None  # off: the paper's candidates and pass-leg credit
     scale = out_leg_scale(ctx(CFG), 1)
     share = 0.5 * CFG.primitives.lateral_span / LANE_WIDTH
     assert math.sqrt(share) <= scale <= math.sqrt(share) + 0.02
