@@ -16,6 +16,7 @@ from typing import Any
 
 from planners._config import dataclass_from_dict
 from planners.behaviour import AssessmentConfig
+from planners.perception import PerceptionConfig
 from planners.primitives import PrimitiveConfig
 from planners.time_scaling import TimeScalingConfig, TimeScalingLimits
 from planners.tracker import TrackerConfig
@@ -117,9 +118,11 @@ class ExtensionConfig:
     # move needs to be as gentle as a full one (planners.primitives.partial_lane_change_scale): a running pass
     # already in the passing lane then leaves it sooner; the passing leg counts it towards the gain
     min_lane_change_fraction: float = 0.3  # ... at least this fraction of the lane-change length
-    merge_offset: float | None = None  # [m] a vehicle this far off its lane centre is also predicted in the
-    # neighbouring lane it is off towards, by the velocity obstacle and the plan check (Scene.collision_traffic;
+    merge_offset: float | None = 1.0  # [m] a vehicle this far off its lane centre is changing lanes: the velocity
+    # obstacle and the plan check also predict it at the lane centre it changes to (Scene.collision_traffic;
     # a lane change the prediction along the road does not show); None: off
+    merge_lookahead: float = 0.3  # [s] with the lateral filter (PlannerConfig.perception), that offset is judged
+    # this far ahead at the filtered lateral velocity
     verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
     # Plan keeping (an extension; docs/planner.md, "Plan keeping"): a stitched replan keeps the executing
     # SCP plan for a candidate that follows its path and target speed, instead of solving it again.
@@ -150,6 +153,7 @@ class ExtensionConfig:
             self,
             (
                 ("pass_margin", 0.0, 100.0),
+                ("merge_lookahead", 0.0, 5.0),
                 ("min_lane_change_fraction", 0.05, 1.0),
                 ("min_passing_speed_gain", 0.0, 40.0),
                 ("running_passing_speed_gain", 0.0, 40.0),
@@ -198,6 +202,7 @@ class PlannerConfig:
     )  # eq. (14) within nuPlan's comfort bounds, plus the jerk bound (an extension)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     assessment: AssessmentConfig = field(default_factory=AssessmentConfig)  # II-B 1)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)  # traffic tracking across observations
     extensions: ExtensionConfig = field(default_factory=ExtensionConfig)
     rules: RulesConfig = field(default_factory=RulesConfig)
 

@@ -51,6 +51,7 @@ from planners.behaviour import (
 from planners.config import PlannerConfig, RulesConfig
 from planners.fallback import braking_conflict, follow_speed, gap_follow_speed, slow_down_profile, stop_action
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, ellipse_semi_axes, single_observation
+from planners.perception import LateralFilter
 from planners.primitives import OVERTAKE, CandidateSet, bicycle_course_curvature, prompt_lane_keeping
 from planners.rules import drop_back_speed, escape_lane, fallback_target, follower_speed, hold_lane, start_blocked
 from planners.scene import Scene
@@ -142,6 +143,9 @@ class PaperPlanner:
         actions must not depend on the episodes the planner drove before (tested).
         """
         self.timing = CandidateTiming(self.config, self.semi_axes, self.position_sigma)
+        perception = self.config.perception
+        self.lateral_filter = LateralFilter(perception, self.dt) if perception.lateral_filter else None
+        self.lateral: np.ndarray | None = None  # this step's filtered lateral state of the traffic (Scene.lateral)
         self.broker.reset()
         self.plan: Plan | None = None
         self.plan_time = 0.0
@@ -184,17 +188,18 @@ class PaperPlanner:
 
     # ------------------------------------------------------------------ one control step
     def _step(self, d: DecodedObservation, obs: np.ndarray) -> np.ndarray:
-        self._dead_reckon(d)
+        advance = self._dead_reckon(d)
+        self.lateral = None if self.lateral_filter is None else self.lateral_filter.update(d, advance)
         replanned = False
         if (
             self.plan is None
             or self.plan_time >= self.config.replan_period - 1e-9
             or self.plan_time >= self.plan.trajectory.duration
         ):
-            self._replan(self._scene(d, obs))
+            self._replan(self._scene(d, obs, self.lateral))
             replanned = True
         if self.broker.state is BrokerState.STOP:
-            scene = self._scene(d, obs)
+            scene = self._scene(d, obs, self.lateral)
             action = stop_action(scene, fallback_target(scene, self.home_lane, self.config), self.tracker_config)
             self.emergency_steps += int(scene.ego_speed > 0.0)
         else:
@@ -226,17 +231,20 @@ class PaperPlanner:
         )
         return np.asarray(action, dtype=np.float64)
 
-    def _scene(self, d: DecodedObservation, obs: np.ndarray) -> Scene:
-        return Scene.from_observation(d, self.lanes_count, self.layout.paper_features(obs))
+    def _scene(self, d: DecodedObservation, obs: np.ndarray, lateral: np.ndarray | None = None) -> Scene:
+        return Scene.from_observation(d, self.lanes_count, self.layout.paper_features(obs), lateral)
 
-    def _dead_reckon(self, d: DecodedObservation) -> None:
-        """Advance the ego x of the plan frame with the env's Euler step of the last action."""
+    def _dead_reckon(self, d: DecodedObservation) -> float:
+        """Advance the ego x of the plan frame with the env's Euler step of the last action; returns it [m]."""
+        advance = 0.0
         if self.prev is not None:
             speed, heading, steering = self.prev
             course, _ = bicycle_course_curvature(heading, steering)
-            self.x += speed * math.cos(course) * self.dt
+            advance = speed * math.cos(course) * self.dt
+            self.x += advance
             self.plan_time += self.dt
         self.prev = (d.ego_speed, d.ego_heading, float(self.last_action[1]))
+        return advance
 
     def _ego_state(self, scene: Scene) -> EgoState:
         """The measured ego state in the frame of a replan at this step (x = 0)."""

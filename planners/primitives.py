@@ -79,7 +79,7 @@ __all__ = [
 
 LANE_KEEP = 0
 """``CandidateSet.kind`` of the lane-keeping (and slow-down) candidate."""
-LANE_KEEP_RETURN_TIME = 4.0
+LANE_KEEP_RETURN_TIME = 2.5
 """[s] with ``prompt_return`` the lane-keeping candidate of :func:`candidate_family` is back at
 the lane centre after this time at the ego speed (at least half the shortest, at most the
 longest lane-change length)."""

@@ -31,15 +31,21 @@ class Scene:
     lanes_count: int
     decoded: DecodedObservation | None = None  # the observation it was built from (slot order, for the assessment)
     paper_features: np.ndarray | None = None  # the paper's 4n+1 feature vector (III-B), the selector's input
+    lateral: np.ndarray | None = None  # (n, 2) filtered y [m] and lateral velocity [m/s] across observations
+    # (planners.perception.LateralFilter); None: one observation only (no lateral velocity)
 
     @classmethod
-    def from_observation(cls, d: DecodedObservation, lanes_count: int, paper_features: np.ndarray) -> Scene:
-        """The Scene of a decoded observation on a road of ``lanes_count`` lanes."""
+    def from_observation(cls, d: DecodedObservation, lanes_count: int, paper_features: np.ndarray,
+                         lateral: np.ndarray | None = None) -> Scene:
+        """The Scene of a decoded observation on a road of ``lanes_count`` lanes (``lateral``: the
+        vehicles' filtered lateral state, :meth:`planners.perception.LateralFilter.update`)."""
         present = d.present
         position = d.rel_position[present] + np.array([0.0, d.ego_lateral])
         velocity = np.stack([d.velocity[present], np.zeros(int(present.sum()))], axis=1)
+        if lateral is not None and np.shape(lateral) != position.shape:
+            raise ValueError(f"lateral must have shape {position.shape}, got {np.shape(lateral)}")
         return cls(position, velocity, d.ego_speed, d.ego_lateral, d.ego_heading, int(lanes_count), d,
-                   np.asarray(paper_features))
+                   np.asarray(paper_features), lateral)
 
     @classmethod
     def from_traffic(cls, position: np.ndarray, velocity: np.ndarray, ego_lateral: float, ego_speed: float = 10.0,
@@ -84,21 +90,32 @@ class Scene:
         """(n,) the vehicles alongside the ego (centres within ``L + margin`` along x) in ``lane``."""
         return self.in_lane(LANE_WIDTH * lane) & (np.abs(self.position[:, 0]) < VEHICLE_LENGTH + margin)
 
-    def collision_traffic(self, merge_offset: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def collision_traffic(self, merge_offset: float | None, lookahead: float = 0.0
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The traffic the collision checks predict: positions (m, 2), velocities (m, 2) and, per row, the
         index of the observed vehicle it comes from. With ``merge_offset`` [m] (``extensions.merge_offset``)
-        every vehicle more than that off its lane centre is also predicted at the centre of the
-        neighbouring lane it is off towards: a lane change, which the constant-velocity prediction
-        along the road does not show (the observation has no lateral velocity). None: the observed
-        vehicles only."""
+        every vehicle changing lanes is also predicted at the lane centre it is changing to, which the
+        constant-velocity prediction along the road does not show. From one observation: a vehicle
+        more than the offset off its lane centre, predicted at the neighbouring centre it is off
+        towards. With :attr:`lateral`: a vehicle whose filtered position, now or ``lookahead`` [s]
+        ahead at its lateral velocity (``extensions.merge_lookahead``), is more than the offset off
+        the centre of its lane, predicted at the next lane centre in the direction it moves (its own
+        lane's for a vehicle arriving in it). None: the observed vehicles only."""
         n = len(self.position)
         index = np.arange(n)
         if merge_offset is None or n == 0:
             return self.position, self.velocity, index
-        lane = np.round(self.position[:, 1] / LANE_WIDTH)
-        off = self.position[:, 1] - LANE_WIDTH * lane
-        target = lane + np.sign(off)
-        merging = np.flatnonzero((np.abs(off) > merge_offset) & (target >= 0) & (target < self.lanes_count))
+        if self.lateral is None:
+            lane = np.round(self.position[:, 1] / LANE_WIDTH)
+            off = self.position[:, 1] - LANE_WIDTH * lane
+            changing, target = np.abs(off) > merge_offset, lane + np.sign(off)
+        else:
+            y, vy = self.lateral[:, 0], self.lateral[:, 1]
+            centre = LANE_WIDTH * np.round(y / LANE_WIDTH)
+            changing = (np.abs(y - centre) > merge_offset) | (np.abs(y + lookahead * vy - centre) > merge_offset)
+            up = np.where(vy != 0.0, vy > 0.0, y > centre)  # a track without a lateral speed yet: the side it is off
+            target = np.where(up, np.floor(y / LANE_WIDTH) + 1.0, np.ceil(y / LANE_WIDTH) - 1.0)
+        merging = np.flatnonzero(changing & (target >= 0) & (target < self.lanes_count))
         if merging.size == 0:
             return self.position, self.velocity, index
         copies = self.position[merging].copy()

@@ -200,7 +200,7 @@ class CandidateTiming:
         an overtaking plan) or over ``plan_check_horizon`` (lane keeping, which the VO judges on
         its preview only and every replan revisits)."""
         ext = self.config.extensions
-        position, velocity, _ = scene.collision_traffic(ext.merge_offset)
+        position, velocity, _ = scene.collision_traffic(ext.merge_offset, ext.merge_lookahead)
         if ext.verification == "oriented":
             horizon = math.inf if whole else ext.plan_check_horizon
             return not oriented_trajectory_collides(traj, position, velocity, self.position_sigma,

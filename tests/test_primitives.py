@@ -514,10 +514,10 @@ def test_bicycle_course_and_curvature_match_integrated_model() -> None:
     assert math.isclose(kappa, 1.0 / circum, rel_tol=1e-3)
 
 
-@pytest.mark.parametrize("speed,reach", [(0.1, 20.0), (6.0, 24.0), (15.0, 60.0), (30.0, 70.0)])
+@pytest.mark.parametrize("speed,reach", [(0.1, 20.0), (10.0, 25.0), (15.0, 37.5), (30.0, 70.0)])
 def test_prompt_return_lane_keeping_reaches_the_lane_within_the_return_time(speed, reach) -> None:
     """candidate_family(prompt_return=True): lane keeping is on the lane centre LANE_KEEP_RETURN_TIME
-    (4 s) at the ego speed ahead (at least half the shortest lane change, 20 m, so a start-up from
+    (2.5 s) at the ego speed ahead (at least half the shortest lane change, 20 m, so a start-up from
     standstill gets a drivable curve; at most the longest, 70 m), not after a third of a
     pass leg of hundreds of metres; the overtaking candidates do not change."""
     ego = EgoState(x=10.0, y=2.0, heading=0.0, speed=speed)

@@ -269,7 +269,7 @@ def test_plan_reuse_keeps_a_followed_plan_until_it_fails_verification_or_the_tar
 
 
 def test_merge_offset_predicts_a_vehicle_off_its_lane_centre_in_the_lane_it_is_moving_towards():
-    """extensions.merge_offset (opt-in): a vehicle more than the offset off its lane centre is also
+    """extensions.merge_offset: a vehicle more than the offset off its lane centre is also
     predicted at the centre of the neighbouring lane it is off towards (a lane change); then a plan
     into that lane beside it fails the plan check, which it passes with the observed vehicles only."""
     pos = np.array([[6.0, 6.8], [30.0, 4.3], [50.0, -1.3]])  # merging towards lane 1; on its lane; off the road edge
@@ -286,7 +286,8 @@ def test_merge_offset_predicts_a_vehicle_off_its_lane_centre_in_the_lane_it_is_m
     y = 4.0 * np.clip(t / 3.0, 0.0, 1.0)
     traj = TimedTrajectory(t=t, x=12.0 * t, y=y, heading=np.zeros_like(t), v=np.full_like(t, 12.0), a=np.zeros_like(t),
                            yaw_rate=np.zeros_like(t))
-    plain = CandidateTiming(CFG, ellipse_semi_axes(0.0, 0.0))
+    no_merge_cfg = PlannerConfig.from_dict({"extensions": {"merge_offset": None}})
+    plain = CandidateTiming(no_merge_cfg, ellipse_semi_axes(0.0, 0.0))
     merge_cfg = PlannerConfig.from_dict({"extensions": {"merge_offset": 1.0}})
     merging = CandidateTiming(merge_cfg, ellipse_semi_axes(0.0, 0.0))
     assert plain.verified(traj, scene) and not merging.verified(traj, scene)

@@ -1,0 +1,99 @@
+"""Traffic tracking across observations: the lateral motion one observation does not show.
+
+The observation (section III-B) gives each vehicle's position and its velocity *along* the road,
+with i.i.d. perception noise per step, and its slots are re-sorted by distance every step. A
+vehicle changing lanes is therefore seen only as a lateral offset from its lane centre, one noisy
+sample at a time. :class:`LateralFilter` associates the vehicles of consecutive observations
+(gated nearest neighbour on the constant-velocity prediction, solved as an assignment) and runs
+an alpha-beta filter on each one's lateral position, which gives a smoothed lateral position and
+a lateral velocity per observed vehicle (:class:`planners.scene.Scene` ``lateral``).
+
+Steady state of the alpha-beta filter for white position noise sigma (Kalata 1984): lateral
+position noise ``sigma * sqrt((2 alpha^2 + 2 beta - 3 alpha beta) / (alpha (4 - 2 alpha - beta)))``,
+lateral velocity noise ``sigma / dt * sqrt(2 beta^2 / (alpha (4 - 2 alpha - beta)))``; the defaults
+(0.5, 0.2) give 0.65 sigma and 2.4 sigma / s at 10 Hz (tests/test_perception.py checks both).
+SI units, road frame of :mod:`overtake_env.features`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from overtake_env.features import DecodedObservation
+from planners._config import FromDictMixin, check_number
+
+__all__ = ["LateralFilter", "PerceptionConfig", "alpha_beta_noise_gains"]
+
+_UNMATCHED = 1e6  # assignment cost of a pair outside the gate (never chosen over a pair inside it)
+
+
+@dataclass(frozen=True)
+class PerceptionConfig(FromDictMixin):
+    """Settings of :class:`LateralFilter`; ``lateral_filter=False`` leaves the Scene without it."""
+
+    lateral_filter: bool = True  # track the traffic across observations (Scene.lateral: filtered y, lateral speed)
+    gate: float = 2.5  # [m] an observed vehicle continues a track predicted within this distance of it
+    alpha: float = 0.5  # alpha-beta filter gain of the lateral position (in (0, 1]: a stable filter with beta)
+    beta: float = 0.2  # ... and of the lateral velocity
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.lateral_filter, bool):
+            raise TypeError(f"PerceptionConfig.lateral_filter must be a bool, got {self.lateral_filter!r}")
+        check_number("PerceptionConfig", "gate", self.gate, 0.0, inclusive=False)
+        for name in ("alpha", "beta"):
+            value = getattr(self, name)
+            check_number("PerceptionConfig", name, value, 0.0, inclusive=False)
+            if value > 1.0:
+                raise ValueError(f"PerceptionConfig.{name} must be in (0, 1], got {value!r}")
+
+
+def alpha_beta_noise_gains(alpha: float, beta: float) -> tuple[float, float]:
+    """Steady-state noise of an alpha-beta filter per unit white measurement noise: (position
+    std / sigma, velocity std x dt / sigma) (Kalata 1984)."""
+    d = alpha * (4.0 - 2.0 * alpha - beta)
+    return float(np.sqrt((2 * alpha**2 + 2 * beta - 3 * alpha * beta) / d)), float(np.sqrt(2 * beta**2 / d))
+
+
+class LateralFilter:
+    """Tracks of the observed traffic: relative x, speed along the road, filtered lateral position
+    and lateral velocity; :meth:`update` once per observation, :meth:`reset` per episode."""
+
+    def __init__(self, config: PerceptionConfig, dt: float) -> None:
+        if not isinstance(config, PerceptionConfig):
+            raise TypeError(f"config must be a PerceptionConfig, got {type(config).__name__}")
+        check_number("LateralFilter", "dt", dt, 0.0, inclusive=False)
+        self.config, self.dt = config, float(dt)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track."""
+        self._x = np.zeros(0)  # relative x at the last observation [m]
+        self._vx = np.zeros(0)  # speed along the road [m/s]
+        self._y = np.zeros(0)  # filtered lateral position [m]
+        self._vy = np.zeros(0)  # filtered lateral velocity [m/s]
+
+    def update(self, d: DecodedObservation, ego_advance: float) -> np.ndarray:
+        """(m, 2) filtered lateral position [m] and lateral velocity [m/s] of the ``m`` present
+        vehicles of ``d`` (slot order); ``ego_advance`` [m] = the ego's x travel since the last
+        observation. A vehicle no track predicts within ``gate`` starts a track at rest laterally."""
+        cfg, dt = self.config, self.dt
+        x = d.rel_position[d.present, 0]
+        y = d.rel_position[d.present, 1] + d.ego_lateral
+        vx = d.velocity[d.present]
+        y_f, vy_f = y.copy(), np.zeros(len(y))
+        if len(self._x) and len(x):
+            # Which track continues in which observed vehicle? (the constant-velocity prediction)
+            x_pred = self._x + self._vx * dt - ego_advance
+            y_pred = self._y + self._vy * dt
+            cost = np.hypot(x_pred[:, None] - x[None, :], y_pred[:, None] - y[None, :])
+            rows, cols = linear_sum_assignment(np.where(cost <= cfg.gate, cost, _UNMATCHED))
+            kept = cost[rows, cols] <= cfg.gate
+            rows, cols = rows[kept], cols[kept]
+            residual = y[cols] - y_pred[rows]
+            y_f[cols] = y_pred[rows] + cfg.alpha * residual
+            vy_f[cols] = self._vy[rows] + cfg.beta / dt * residual
+        self._x, self._vx, self._y, self._vy = x, vx, y_f, vy_f
+        return np.stack([y_f, vy_f], axis=1)
