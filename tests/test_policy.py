@@ -322,6 +322,24 @@ def test_follow_gap_preview_and_prompt_return_complete_the_pass(env_id, seed):
     assert info["is_success"] and not info["crashed"]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "seed,must_succeed",
+    [
+        (10007, True),  # a car two lanes over changes into the passing lane beside the ego as it pulls out
+        (10226, False),  # a car from the far lane changes into the passing lane ahead as the ego changes into it
+    ],
+)
+def test_a_car_merging_into_the_passing_lane_is_not_hit(seed, must_succeed):
+    """Tuning seeds of overtake-dense-reactive-v0 where the ego collided before the lateral filter
+    and the merge prediction (PlannerConfig.perception, extensions.merge_offset / merge_lookahead;
+    with both off it still does) and the shorter prompt return."""
+    env = gym.make("overtake-dense-reactive-v0")
+    info, _, _ = _episode(env, HeuristicPerturbationPlanner(env), seed=seed)
+    assert not info["crashed"]
+    assert info["is_success"] or not must_succeed
+
+
 def test_no_overtaking_time_scaling_when_the_decision_does_not_depend_on_it():
     """A slow car far ahead (not yet detected, FOLLOW-LANE whatever is feasible): the closed-loop
     replan time-scales only the executed lane keeping, while evaluate_candidates (and the data set's
