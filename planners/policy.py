@@ -145,7 +145,6 @@ class PaperPlanner:
         self.timing = CandidateTiming(self.config, self.semi_axes, self.position_sigma)
         perception = self.config.perception
         self.lateral_filter = LateralFilter(perception, self.dt) if perception.lateral_filter else None
-        self.lateral: np.ndarray | None = None  # this step's filtered lateral state of the traffic (Scene.lateral)
         self.broker.reset()
         self.plan: Plan | None = None
         self.plan_time = 0.0
@@ -189,17 +188,17 @@ class PaperPlanner:
     # ------------------------------------------------------------------ one control step
     def _step(self, d: DecodedObservation, obs: np.ndarray) -> np.ndarray:
         advance = self._dead_reckon(d)
-        self.lateral = None if self.lateral_filter is None else self.lateral_filter.update(d, advance)
+        lateral = None if self.lateral_filter is None else self.lateral_filter.update(d, advance)  # Scene.lateral
         replanned = False
         if (
             self.plan is None
             or self.plan_time >= self.config.replan_period - 1e-9
             or self.plan_time >= self.plan.trajectory.duration
         ):
-            self._replan(self._scene(d, obs, self.lateral))
+            self._replan(self._scene(d, obs, lateral))
             replanned = True
         if self.broker.state is BrokerState.STOP:
-            scene = self._scene(d, obs, self.lateral)
+            scene = self._scene(d, obs, lateral)
             action = stop_action(scene, fallback_target(scene, self.home_lane, self.config), self.tracker_config)
             self.emergency_steps += int(scene.ego_speed > 0.0)
         else:
