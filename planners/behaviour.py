@@ -46,6 +46,8 @@ __all__ = [
     "abort_is_safe",
     "Transition",
     "DecisionBroker",
+    "ONCOMING_SPEED",
+    "is_oncoming",
 ]
 
 
@@ -173,6 +175,17 @@ class Assessment:
         return Finding.SIDE_VEHICLE_DETECTED in self.findings
 
 
+ONCOMING_SPEED = -1.0
+"""[m/s] a vehicle whose observed speed along the road is below this drives towards -x (oncoming
+traffic on a two-way road); a slower backward reading is a stopped vehicle's perception noise (ten
+sigmas of the env's default ``noise_velocity_std`` 0.1 m/s), not an oncoming car."""
+
+
+def is_oncoming(vx: np.ndarray | float) -> np.ndarray:
+    """Whether a vehicle with speed ``vx`` [m/s] along the road is oncoming (:data:`ONCOMING_SPEED`)."""
+    return np.asarray(vx, dtype=float) < ONCOMING_SPEED
+
+
 def lane_index(y: np.ndarray | float, lane_width: float) -> np.ndarray:
     """Index of the lane whose centre (lane ``i`` at ``y = i * lane_width``) is nearest to ``y`` (halves round up)."""
     return np.floor(np.asarray(y, dtype=float) / lane_width + 0.5).astype(int)
@@ -244,7 +257,7 @@ def assess(
         front_gap, front_closing = float(gap[k]), float(closing[k])
         headway = front_gap / ego_vx if ego_vx > 0.0 else math.inf
         ttc = front_gap / front_closing if front_closing > 0.0 else math.inf
-        oncoming, follow_dist = bool(v_i[k] < 0.0), float(following[k])
+        oncoming, follow_dist = bool(is_oncoming(v_i[k])), float(following[k])
         front = front_gap < follow_dist
     else:
         front_index, front_gap, front_closing, headway, ttc = None, math.inf, 0.0, math.inf, math.inf

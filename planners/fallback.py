@@ -24,6 +24,10 @@ PROFILE_STEP = 0.05
 FALLBACK_CHECK_HORIZON = 8.0
 """[s] how far ahead :func:`slow_down_profile` checks a braking profile against the vehicles ahead (the
 profile is recomputed every replan; a stopped profile would otherwise last for ever)."""
+EMERGENCY_HORIZON = 3.0
+"""[s] :func:`slow_down_profile` brakes beyond comfort only when its comfortable profile meets a vehicle
+within this: "imminent". A later conflict is left to the next replans, which brake for it from the
+jerk-limited ramp already begun (the profile is recomputed every replan)."""
 PROFILE_HORIZON = 60.0
 """[s] longest jerk-limited profile (a stop from 40 m/s at 1 m/s^2 takes 40 s)."""
 
@@ -194,7 +198,7 @@ def slow_down_profile(path_xy: np.ndarray, scene: Scene, leader: int | None, v0:
         return braking_trajectory(path_xy, v0, a0, need, v_end), need > ext.comfort_deceleration
     comfortable = braking_trajectory(path_xy, v0, a0, min(need, ext.comfort_deceleration), v_end, jerk)
     t_soft = braking_conflict(comfortable, scene, position_sigma, config)
-    if not math.isfinite(t_soft):
+    if not t_soft < EMERGENCY_HORIZON:  # no conflict, or one the next replans brake for comfortably
         return comfortable, False
     hard = braking_trajectory(path_xy, v0, a0, required_deceleration(scene, leader, semi_axes, config, max_braking),
                               v_end)
@@ -205,7 +209,7 @@ def braking_conflict(traj: TimedTrajectory, scene: Scene, position_sigma: float,
     """Time [s] at which the braking profile ``traj`` first meets a same-direction vehicle ahead within
     ``FALLBACK_CHECK_HORIZON`` (constant-velocity prediction, oriented footprints inflated by
     ``k_sigma`` x ``position_sigma``, :func:`planners.verification.oriented_plan_conflict`); inf if never."""
-    ahead = (scene.position[:, 0] > 0.0) & (scene.velocity[:, 0] > 0.0)
+    ahead = (scene.position[:, 0] > 0.0) & ~scene.oncoming
     if not ahead.any():
         return math.inf
     hit = oriented_plan_conflict(traj.head(FALLBACK_CHECK_HORIZON), scene.position[ahead], scene.velocity[ahead],

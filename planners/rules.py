@@ -26,6 +26,7 @@ from planners.screening import candidate_scales
 from planners.trajectory import EgoState
 
 __all__ = [
+    "completing_is_sooner",
     "creep_start",
     "drop_back_speed",
     "escape_lane",
@@ -105,7 +106,7 @@ def fallback_lane(scene: Scene, home_lane: int | None, config: PlannerConfig) ->
     home = here if home_lane is None else home_lane
 
     def oncoming_ahead(lane: int) -> bool:
-        lane_traffic = scene.in_lane(LANE_WIDTH * lane) & (scene.velocity[:, 0] < 0.0)
+        lane_traffic = scene.in_lane(LANE_WIDTH * lane) & scene.oncoming
         return bool((lane_traffic & (scene.position[:, 0] > -VEHICLE_LENGTH)).any())
 
     # Which lane is next towards home, and is a vehicle alongside there?
@@ -168,8 +169,8 @@ def escape_lane(scene: Scene, y_target: float, config: PlannerConfig) -> list[fl
     # Is the lane free: nobody alongside, no oncoming vehicle ahead, nobody closing from behind?
     def free(lane: int) -> bool:
         there = scene.in_lane(scene.lane_y(lane))
-        oncoming = there & (vx < 0.0) & (x > -VEHICLE_LENGTH)
-        closing = there & (vx >= 0.0) & (x < 0.0) & (vx - scene.ego_speed > 0.0) & (
+        oncoming = there & scene.oncoming & (x > -VEHICLE_LENGTH)
+        closing = there & ~scene.oncoming & (x < 0.0) & (vx - scene.ego_speed > 0.0) & (
             -x < ESCAPE_TIME_GAP * (vx - scene.ego_speed) + VEHICLE_LENGTH)
         return not (scene.alongside(lane, config.extensions.pass_margin).any() or oncoming.any() or closing.any())
 
@@ -279,12 +280,32 @@ def drop_back_speed(scene: Scene, front: int | None, config: PlannerConfig) -> f
     of the bumper gap along the road (negative while alongside) to ``pass_margin`` over
     ``follow_relaxation``, never negative: the ego drops back until it has a merging gap behind it
     (not the SLOW-DOWN follow distance: crawling makes the merge, whose lateral progress is along
-    the path, too slow). Off: infinite (no cap)."""
+    the path, too slow). No cap either when the ego would complete the pass sooner at its present
+    speed than it could drop back at ``comfort_deceleration`` (:func:`completing_is_sooner`:
+    alongside it and still closing fast, braking keeps the ego in the passing lane longest).
+    Off: infinite (no cap)."""
     if front is None or not config.rules.drop_back:
         return float("inf")
     ext = config.extensions
-    gap = float(scene.position[front, 0]) - VEHICLE_LENGTH
-    return max(float(scene.velocity[front, 0]) + (gap - ext.pass_margin) / ext.follow_relaxation, 0.0)
+    x, v = float(scene.position[front, 0]), float(scene.velocity[front, 0])
+    if completing_is_sooner(x, scene.ego_speed - v, ext.pass_margin, ext.comfort_deceleration):
+        return float("inf")
+    return max(v + (x - VEHICLE_LENGTH - ext.pass_margin) / ext.follow_relaxation, 0.0)
+
+
+def completing_is_sooner(x: float, closing: float, margin: float, deceleration: float) -> bool:
+    """Whether a pass of a vehicle ``x`` [m] ahead (centre to centre; negative: behind), closed on at
+    ``closing`` [m/s], ends sooner ahead of it than behind it: the ego is ``L + margin`` ahead
+    after ``(x + L + margin) / closing`` at constant speed, and ``L + margin`` behind, braking at
+    ``deceleration`` [m/s^2] relative to it, at the positive root of ``d t^2 / 2 - closing t -
+    (L + margin - x) = 0``. False unless the ego is beside it (centres less than ``L`` apart along
+    the road; behind it, the ego only has to follow) and closing on it."""
+    if not -VEHICLE_LENGTH < x < VEHICLE_LENGTH or closing <= 0.0:
+        return False
+    lose = VEHICLE_LENGTH + margin - x  # [m] the ego must fall back this much to be behind
+    t_complete = (x + VEHICLE_LENGTH + margin) / closing
+    t_drop = (closing + math.sqrt(closing**2 + 2.0 * deceleration * lose)) / deceleration
+    return t_complete < t_drop
 
 
 def follower_speed(scene: Scene, lanes: np.ndarray, leader: int | None, config: PlannerConfig) -> float:
@@ -305,6 +326,7 @@ def follower_speed(scene: Scene, lanes: np.ndarray, leader: int | None, config: 
     # How fast does the vehicle ahead let the ego go?
     if leader is not None:
         v_leader = float(vel[leader, 0])
-        room = gap_follow_speed(float(pos[leader, 0]) - VEHICLE_LENGTH, v_leader, config) if v_leader >= 0.0 else 0.0
+        gap = float(pos[leader, 0]) - VEHICLE_LENGTH
+        room = 0.0 if scene.oncoming[leader] else gap_follow_speed(gap, v_leader, config)
         v_min = min(v_min, max(v_leader, room, 0.0))  # an oncoming leader allows nothing
     return float(v_min)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from overtake_env.features import DecodedObservation
-from planners.behaviour import lane_index
+from planners.behaviour import is_oncoming, lane_index
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, in_lane
 
 __all__ = ["Scene"]
@@ -77,9 +77,15 @@ class Scene:
         """(n,) the vehicles whose centre lies in the lane centred at ``y``."""
         return in_lane(self.position, y)
 
+    @property
+    def oncoming(self) -> np.ndarray:
+        """(n,) the vehicles driving towards -x (two-way traffic, :data:`planners.behaviour.ONCOMING_SPEED`);
+        the others, stopped ones included, drive the ego's way."""
+        return is_oncoming(self.velocity[:, 0])
+
     def home_traffic(self, home_y: float) -> np.ndarray:
         """(n,) the same-direction vehicles in the home lane (centred at ``home_y``)."""
-        return self.in_lane(home_y) & (self.velocity[:, 0] >= 0.0)
+        return self.in_lane(home_y) & ~self.oncoming
 
     def nearest_ahead(self, mask: np.ndarray) -> int | None:
         """Index of the nearest vehicle ahead of the ego (x > 0) among ``mask`` (n,), or None."""

@@ -136,6 +136,9 @@ def test_oncoming_in_ego_lane_counts_closing_speed_for_following_distance() -> N
     same = assess(observe([(70.0, 0.0, 7.0)], ego_lateral=0.0), W, 2)
     assert not same.front_detected and not same.front_oncoming
     assert not assess(observe([(75.0, 0.0, -7.0)], ego_lateral=0.0), W, 2).front_detected  # gap 70
+    # a stopped car read slightly backwards (perception noise) is a front vehicle to pass, not oncoming
+    stopped = assess(observe([(30.0, 0.0, -0.2)], ego_lateral=0.0), W, 2)
+    assert stopped.front_detected and not stopped.front_oncoming
 
 
 def test_absent_slots_and_off_road_vehicles_are_ignored() -> None:

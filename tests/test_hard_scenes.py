@@ -155,11 +155,7 @@ def test_cli_writes_csv_and_md(tmp_path, capsys):
         H.main(["--policies", "no-such-policy", "--out", str(tmp_path)])
 
 
-KNOWN_COLLISIONS = {
-    "stopped-front-twoway-oncoming-300m": "issue 19 open: the stopped car's noisy speed (-0.0 m/s) reads as oncoming, "
-    "the pass turns infeasible and the SLOW-DOWN fallback on the 2.5 s prompt return brakes into it "
-    "(docs/hard-scenes.md)",
-}
+KNOWN_COLLISIONS: dict[str, str] = {}  # situation name -> why it is expected to collide (a strict xfail)
 
 
 def _expected(scene: H.HardScene):

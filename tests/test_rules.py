@@ -66,6 +66,28 @@ def test_observation_batch_helper_rejects_bad_shapes_and_nan():
         PaperPlanner(env).predict(obs)
 
 
+def test_a_stopped_vehicle_with_a_noisy_backward_speed_is_not_oncoming():
+    """Oncoming means driving towards -x faster than ONCOMING_SPEED: a stopped car read at -0.2 m/s
+    (perception noise) is same-direction traffic everywhere: home traffic, no oncoming leader for
+    the fallback lane, and the fallback's braking check meets it."""
+    from planners.behaviour import ONCOMING_SPEED
+    from planners.fallback import braking_conflict, braking_trajectory
+
+    assert -1.0 <= ONCOMING_SPEED < -0.2
+    scene = _scene([[30.0, 4.0], [60.0, 0.0]], [-0.2, -9.0], ego_lateral=4.0, ego_speed=12.0, lanes_count=2)
+    assert scene.oncoming.tolist() == [False, True]
+    assert scene.home_traffic(4.0).tolist() == [True, False]
+    path = np.stack([np.linspace(0.0, 80.0, 401), np.full(401, 4.0)], axis=1)
+    coast = braking_trajectory(path, v0=12.0, a0=0.0, deceleration=0.5, v_end=11.0)
+    assert braking_conflict(coast, scene, 0.1, CFG) < 3.0  # the stopped car 25 m ahead is met
+    oncoming_only = _scene([[30.0, 4.0]], [-9.0], ego_lateral=4.0, ego_speed=12.0, lanes_count=2)
+    assert braking_conflict(coast, oncoming_only, 0.1, CFG) == math.inf  # oncoming traffic is not its concern
+    # the lane the ego came from is held against a stopped car there, not against an oncoming one
+    beside = [[1.0, 4.0]]
+    assert R.fallback_lane(_scene(beside + [[40.0, 0.0]], [5.0, -0.2], 2.5, lanes_count=2), 1, CFG) == 0.0
+    assert R.fallback_lane(_scene(beside + [[40.0, 0.0]], [5.0, -9.0], 2.5, lanes_count=2), 1, CFG) == 4.0
+
+
 # ------------------------------------------------------------------ rules
 
 def test_platoon_end_passes_a_vehicle_whose_return_gap_is_too_short():
@@ -178,6 +200,35 @@ def test_fallback_target_is_the_rule_or_with_it_off_the_home_lane():
     assert R.fallback_target(scene, 0, CFG) == R.fallback_lane(scene, 0, CFG) == 8.0
     off = CFG.with_rules({"fallback_lane": False})
     assert R.fallback_target(scene, 0, off) == 0.0 and R.fallback_target(scene, None, off) == 8.0
+
+
+def test_drop_back_caps_the_merge_until_completing_the_pass_is_sooner():
+    """An aborted pass drops back behind its vehicle at its speed plus the gap error over
+    follow_relaxation; not when, beside it and still closing fast, it would be ahead sooner at its
+    present speed than behind it braking at comfort_deceleration (brute-force kinematics)."""
+    margin, b = EXT.pass_margin, EXT.comfort_deceleration
+
+    def behind_time(x, closing, dt=1e-3):  # ego brakes at b relative to the vehicle until it is L + margin behind
+        t = 0.0
+        while x < VEHICLE_LENGTH + margin:
+            t += dt
+            x += (b * t - closing) * dt
+        return t
+
+    for x, closing in [(3.1, 6.2), (3.1, 1.0), (-2.0, 3.0), (4.5, 8.0), (0.0, 4.0), (-4.0, 0.5)]:
+        ahead_time = (x + VEHICLE_LENGTH + margin) / closing
+        expected = ahead_time < behind_time(x, closing)
+        assert R.completing_is_sooner(x, closing, margin, b) == expected, (x, closing)
+    assert R.completing_is_sooner(3.1, 6.2, margin, b) and not R.completing_is_sooner(3.1, 1.0, margin, b)
+    assert not R.completing_is_sooner(8.7, 6.9, margin, b)  # behind it (bumper gap > 0): follow, however fast
+    assert not R.completing_is_sooner(-2.0, -1.0, margin, b)  # not closing: it never gets ahead
+    gap_error = 3.1 - VEHICLE_LENGTH - margin
+    slow = _scene([[3.1, 4.0]], [8.0], ego_lateral=1.5, ego_speed=9.0, lanes_count=2)
+    assert R.drop_back_speed(slow, 0, CFG) == pytest.approx(8.0 + gap_error / EXT.follow_relaxation)
+    fast = _scene([[3.1, 4.0]], [8.0], ego_lateral=1.5, ego_speed=14.2, lanes_count=2)
+    assert R.drop_back_speed(fast, 0, CFG) == math.inf
+    assert R.drop_back_speed(slow, None, CFG) == math.inf
+    assert R.drop_back_speed(slow, 0, CFG.with_rules({"drop_back": False})) == math.inf
 
 
 def test_follower_speed_keeps_ahead_of_a_car_close_behind():

@@ -201,6 +201,35 @@ def test_slow_down_without_a_jerk_limit_brakes_at_the_needed_rate_and_flags_it()
     assert not emergency and traj.a[0] == pytest.approx(-cfg.extensions.fallback_deceleration)
 
 
+def test_slow_down_brakes_beyond_comfort_only_for_an_imminent_conflict():
+    """Accelerating at 2 m/s^2 towards a 5 m/s car with a 10 m/s floor (rule follower_speed), the
+    jerk-limited profile meets the car in the end wherever it is. Within EMERGENCY_HORIZON of that
+    the brake is at once (an emergency); later, the comfortable ramp is kept (the next replans
+    brake for it from there) although braking at once would meet the car later still."""
+    from planners.fallback import (
+        EMERGENCY_HORIZON,
+        FALLBACK_CHECK_HORIZON,
+        braking_conflict,
+        braking_trajectory,
+        slow_down_profile,
+    )
+
+    cfg, axes = PlannerConfig(), ellipse_semi_axes(0.0, 0.0)
+    ext = cfg.extensions
+    path = np.stack([np.linspace(0.0, 200.0, 1001), np.zeros(1001)], axis=1)
+    for x, imminent in [(25.0, True), (40.0, False), (50.0, False)]:
+        scene = Scene.from_traffic([[x, 0.0]], [5.0], ego_lateral=0.0, ego_speed=14.0)
+        comfortable = braking_trajectory(path, 14.0, 2.0, ext.comfort_deceleration, 10.0, ext.fallback_jerk)
+        hard = braking_trajectory(path, 14.0, 2.0, required_deceleration(scene, 0, axes, cfg, 10.0), 10.0)
+        t_soft, t_hard = braking_conflict(comfortable, scene, 0.0, cfg), braking_conflict(hard, scene, 0.0, cfg)
+        assert t_soft < t_hard  # braking at once always postpones the conflict here
+        assert (t_soft < EMERGENCY_HORIZON) == imminent and t_soft < FALLBACK_CHECK_HORIZON
+        traj, emergency = slow_down_profile(path, scene, 0, 14.0, 2.0, 10.0, axes, 0.0, cfg, 10.0)
+        assert emergency == imminent, x
+        if not imminent:  # the ramp: the acceleration falls from a0 at the fallback jerk
+            assert traj.a[0] == pytest.approx(2.0, abs=ext.fallback_jerk * 0.1)
+
+
 def test_the_rest_of_a_timed_trajectory_starts_at_its_state_at_that_time():
     t = np.array([0.0, 1.0, 2.0, 3.0])
     traj = TimedTrajectory(t=t, x=10.0 * t, y=np.zeros(4), heading=np.zeros(4), v=np.full(4, 10.0),
