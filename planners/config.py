@@ -123,6 +123,9 @@ class ExtensionConfig:
     # a lane change the prediction along the road does not show); None: off
     merge_lookahead: float = 0.3  # [s] with the lateral filter (PlannerConfig.perception), that offset is judged
     # this far ahead at the filtered lateral velocity
+    merge_noise_sigmas: float | None = 4.0  # the offset is at least this many std of that lateral prediction at
+    # the env's perception noise (planners.perception.merge_threshold): noise alone then rarely makes a phantom
+    # merger (at sigma 0.3 m: 1.53 m); None: merge_offset as given
     verification: str = "ellipse"  # "ellipse": trajectory_collides; "oriented": oriented_plan_conflict, whole plan
     # Plan keeping (an extension; docs/planner.md, "Plan keeping"): a stitched replan keeps the executing
     # SCP plan for a candidate that follows its path and target speed, instead of solving it again.
@@ -142,6 +145,8 @@ class ExtensionConfig:
             _check_ranges(self, (("fallback_jerk", 0.1, 1000.0),))
         if self.merge_offset is not None:
             _check_ranges(self, (("merge_offset", 0.1, 2.0),))
+        if self.merge_noise_sigmas is not None:
+            _check_ranges(self, (("merge_noise_sigmas", 0.5, 10.0),))
         budget = self.replan_admm_budget
         if budget is not None and (isinstance(budget, bool) or not isinstance(budget, int) or not 1 <= budget <= 10**7):
             raise ValueError(f"ExtensionConfig.replan_admm_budget must be None or an integer in [1, 10000000], "

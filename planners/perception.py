@@ -20,12 +20,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_discrete_lyapunov
 from scipy.optimize import linear_sum_assignment
 
 from overtake_env.features import DecodedObservation
 from planners._config import FromDictMixin, check_number
 
-__all__ = ["LateralFilter", "PerceptionConfig", "alpha_beta_noise_gains"]
+__all__ = ["LateralFilter", "PerceptionConfig", "alpha_beta_noise_gains", "lateral_prediction_std", "merge_threshold"]
 
 _UNMATCHED = 1e6  # assignment cost of a pair outside the gate (never chosen over a pair inside it)
 
@@ -55,6 +56,34 @@ def alpha_beta_noise_gains(alpha: float, beta: float) -> tuple[float, float]:
     std / sigma, velocity std x dt / sigma) (Kalata 1984)."""
     d = alpha * (4.0 - 2.0 * alpha - beta)
     return float(np.sqrt((2 * alpha**2 + 2 * beta - 3 * alpha * beta) / d)), float(np.sqrt(2 * beta**2 / d))
+
+
+def lateral_prediction_std(config: PerceptionConfig, dt: float, position_sigma: float, lookahead: float) -> float:
+    """Std [m] of a track's lateral position predicted ``lookahead`` [s] ahead at its lateral
+    velocity, ``y + lookahead * vy``, for white position noise ``position_sigma`` [m] at period
+    ``dt`` [s]: the steady state of the alpha-beta filter, whose error ``e = (I - K H) F e' + K v``
+    has the covariance ``P = A P A^T + sigma^2 K K^T`` (a discrete Lyapunov equation). Without the
+    filter (``lateral_filter=False``) the prediction is the observed position: ``position_sigma``."""
+    check_number("lateral_prediction_std", "dt", dt, 0.0, inclusive=False)
+    check_number("lateral_prediction_std", "position_sigma", position_sigma, 0.0, inclusive=True)
+    check_number("lateral_prediction_std", "lookahead", lookahead, 0.0, inclusive=True)
+    if not config.lateral_filter:
+        return float(position_sigma)
+    gain = np.array([[config.alpha], [config.beta / dt]])
+    transition = (np.eye(2) - gain @ np.array([[1.0, 0.0]])) @ np.array([[1.0, dt], [0.0, 1.0]])
+    covariance = solve_discrete_lyapunov(transition, position_sigma**2 * (gain @ gain.T))
+    row = np.array([1.0, lookahead])
+    return float(np.sqrt(row @ covariance @ row))
+
+
+def merge_threshold(merge_offset: float | None, sigmas: float | None, prediction_std: float) -> float | None:
+    """The lateral offset [m] from its lane centre beyond which a vehicle is taken to change lanes
+    (:meth:`planners.scene.Scene.collision_traffic`): ``merge_offset``, raised to ``sigmas`` x the
+    std of the lateral prediction (:func:`lateral_prediction_std`) so that perception noise alone
+    rarely crosses it; None (no merge prediction) when ``merge_offset`` is None."""
+    if merge_offset is None:
+        return None
+    return float(merge_offset) if sigmas is None else max(float(merge_offset), float(sigmas) * float(prediction_std))
 
 
 class LateralFilter:

@@ -142,7 +142,7 @@ class PaperPlanner:
         moves results at ~1e-9, enough to flip a decision late in an episode, so an episode's
         actions must not depend on the episodes the planner drove before (tested).
         """
-        self.timing = CandidateTiming(self.config, self.semi_axes, self.position_sigma)
+        self.timing = CandidateTiming(self.config, self.semi_axes, self.position_sigma, self.dt)
         perception = self.config.perception
         self.lateral_filter = LateralFilter(perception, self.dt) if perception.lateral_filter else None
         self.broker.reset()

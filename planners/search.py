@@ -301,7 +301,7 @@ def _screen(
     )
     searched = _searched(ctx, family)
     s_res = np.full(len(family), np.nan)
-    position, velocity, source = scene.collision_traffic(cfg.extensions.merge_offset, cfg.extensions.merge_lookahead)
+    position, velocity, source = ctx.timing.collision_traffic(scene)
     s_res[searched] = candidate_scales(
         family.subset(searched),
         position,

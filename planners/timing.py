@@ -15,6 +15,7 @@ import numpy as np
 from planners.config import PlannerConfig
 from planners.evaluation import Profile
 from planners.fallback import braking_trajectory
+from planners.perception import lateral_prediction_std, merge_threshold
 from planners.primitives import OVERTAKE, CandidateSet
 from planners.rules import creep_start
 from planners.scene import Scene
@@ -44,9 +45,14 @@ more than the polynomial fit's error (at the full bounds the fitted guess violat
 class CandidateTiming:
     """Time-scales and verifies single candidates (stages 4-5); counts the SCP solves."""
 
-    def __init__(self, config: PlannerConfig, semi_axes: np.ndarray, position_sigma: float = 0.0) -> None:
+    def __init__(self, config: PlannerConfig, semi_axes: np.ndarray, position_sigma: float = 0.0,
+                 dt: float | None = None) -> None:
         self.config = config
         self.position_sigma = float(position_sigma)  # [m] perception noise of the traffic positions
+        ext = config.extensions
+        noise = lateral_prediction_std(config.perception, config.tracker.control_period if dt is None else dt,
+                                       self.position_sigma, ext.merge_lookahead)
+        self.merge_offset = merge_threshold(ext.merge_offset, ext.merge_noise_sigmas, noise)  # [m] or None
         self.scaler = TimeScaler(config.time_scaling, config.limits)
         self.check_axes = PLAN_CHECK_SHRINK * np.asarray(semi_axes)
         self.u_out = np.linspace(0.0, 1.0, config.trajectory_samples)
@@ -192,6 +198,11 @@ class CandidateTiming:
         """Candidate ``j``'s path points (k, 2) at the output samples ``u_out``."""
         return family.subset([j]).derivatives(self.u_out, 0)[0][0]
 
+    def collision_traffic(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The traffic the velocity obstacle and the plan check predict (:meth:`planners.scene.Scene.collision_traffic`
+        with the merge prediction's noise-aware threshold :attr:`merge_offset`)."""
+        return scene.collision_traffic(self.merge_offset, self.config.extensions.merge_lookahead)
+
     def verified(self, traj: TimedTrajectory, scene: Scene, whole: bool = True) -> bool:
         """Stage 5: the timed plan against the constant-velocity prediction of every observed vehicle
         (:attr:`planners.config.ExtensionConfig.verification`): the shrunk VO ellipse over
@@ -200,7 +211,7 @@ class CandidateTiming:
         an overtaking plan) or over ``plan_check_horizon`` (lane keeping, which the VO judges on
         its preview only and every replan revisits)."""
         ext = self.config.extensions
-        position, velocity, _ = scene.collision_traffic(ext.merge_offset, ext.merge_lookahead)
+        position, velocity, _ = self.collision_traffic(scene)
         if ext.verification == "oriented":
             horizon = math.inf if whole else ext.plan_check_horizon
             return not oriented_trajectory_collides(traj, position, velocity, self.position_sigma,

@@ -1,14 +1,22 @@
 """Traffic tracking across observations (planners.perception): the alpha-beta filter's noise against
-its closed form, a lane change's lateral speed, association through re-sorted slots, the merge
-prediction it feeds (Scene.collision_traffic) and the config checks."""
+its closed form and a simulation, a lane change's lateral speed, association through re-sorted
+slots, the merge prediction it feeds (Scene.collision_traffic), its noise-aware threshold and the
+config checks."""
 
 import numpy as np
 import pytest
 
 from overtake_env.features import DecodedObservation
 from planners.config import PlannerConfig
-from planners.perception import LateralFilter, PerceptionConfig, alpha_beta_noise_gains
+from planners.perception import (
+    LateralFilter,
+    PerceptionConfig,
+    alpha_beta_noise_gains,
+    lateral_prediction_std,
+    merge_threshold,
+)
 from planners.scene import Scene
+from planners.timing import CandidateTiming
 
 DT = 0.1
 
@@ -30,6 +38,72 @@ def test_steady_state_noise_matches_the_alpha_beta_closed_form():
     assert np.std(settled[:, 0] - 4.0) == pytest.approx(pos_gain * sigma, rel=0.08)
     assert np.std(settled[:, 1]) == pytest.approx(vel_gain * sigma / DT, rel=0.08)
     assert pos_gain < 1.0  # the filter does reduce the position noise
+
+
+def test_lateral_prediction_std_matches_the_closed_form_and_a_simulation():
+    """The Lyapunov steady state: at lookahead 0 the alpha-beta closed form (Kalata), ahead of it a
+    simulation of the filter on a vehicle at its lane centre under white position noise."""
+    cfg, sigma = PerceptionConfig(), 0.3
+    pos_gain, _ = alpha_beta_noise_gains(cfg.alpha, cfg.beta)
+    assert lateral_prediction_std(cfg, DT, sigma, 0.0) == pytest.approx(pos_gain * sigma, rel=1e-9)
+    rng = np.random.default_rng(1)
+    f = LateralFilter(cfg, DT)
+    out = np.array([f.update(_obs([[20.0, 4.0 + sigma * rng.normal()]], [10.0]), 10.0 * DT)[0] for _ in range(8000)])
+    for lookahead in (0.3, 1.0):
+        predicted = out[100:, 0] + lookahead * out[100:, 1]
+        assert np.std(predicted - 4.0) == pytest.approx(lateral_prediction_std(cfg, DT, sigma, lookahead), rel=0.06)
+    assert lateral_prediction_std(PerceptionConfig(lateral_filter=False), DT, sigma, 0.3) == sigma
+    with pytest.raises(ValueError, match="position_sigma"):
+        lateral_prediction_std(cfg, DT, -0.1, 0.3)
+
+
+def _merge_alarms(threshold, sigma, lateral_speed, steps, rng):
+    """Per step, whether the merge prediction adds a copy of one vehicle 20 m ahead in lane 1 that
+    drifts towards lane 2 at ``lateral_speed`` (its true offset from lane 1's centre, per step)."""
+    f, alarms, offsets = LateralFilter(PerceptionConfig(), DT), [], []
+    for k in range(steps):
+        y = 4.0 + lateral_speed * k * DT
+        state = f.update(_obs([[20.0, y + sigma * rng.normal()]], [10.0]), 10.0 * DT)
+        scene = Scene(np.array([[20.0, state[0, 0]]]), np.array([[10.0, 0.0]]), 10.0, 0.0, 0.0, 3, lateral=state)
+        alarms.append(len(scene.collision_traffic(threshold, lookahead=0.3)[0]) > 1)
+        offsets.append(y - 4.0)
+    return np.array(alarms), np.array(offsets)
+
+
+def test_the_merge_threshold_keeps_noise_from_making_phantom_mergers_and_still_sees_a_lane_change():
+    """extensions.merge_noise_sigmas: at sigma 0.3 m the plain 1.0 m offset is under 3 std of the
+    predicted lateral position, so a vehicle at its lane centre is a 'merger' every few hundred
+    steps; the noise-aware threshold (1.53 m) almost never, and still sees a slow lane change
+    (1 m/s across) before the vehicle's centre crosses the lane line (2 m off its centre)."""
+    sigma, rng = 0.3, np.random.default_rng(2)
+    noise = lateral_prediction_std(PerceptionConfig(), DT, sigma, 0.3)
+    threshold = merge_threshold(1.0, 4.0, noise)
+    assert threshold == pytest.approx(4.0 * noise) and 1.5 < threshold < 1.6
+    plain, _ = _merge_alarms(1.0, sigma, 0.0, 20000, rng)
+    aware, _ = _merge_alarms(threshold, sigma, 0.0, 20000, rng)
+    assert plain[50:].mean() > 5e-3 and aware[50:].sum() <= 2
+    detected = []
+    for _ in range(100):
+        alarms, offsets = _merge_alarms(threshold, sigma, 1.0, 40, rng)
+        detected.append(offsets[np.argmax(alarms)] if alarms.any() else np.inf)
+    assert np.mean(np.array(detected) < 2.0) >= 0.95
+    # at the default noise (0.1 m) the threshold is the configured offset
+    assert merge_threshold(1.0, 4.0, lateral_prediction_std(PerceptionConfig(), DT, 0.1, 0.3)) == 1.0
+    assert merge_threshold(1.0, None, noise) == 1.0 and merge_threshold(None, 4.0, noise) is None
+
+
+def test_the_planner_judges_merges_with_the_threshold_of_its_env_noise():
+    import gymnasium as gym
+
+    import overtake_env  # noqa: F401
+    from planners import PaperPlanner
+
+    for sigma, expected in ((0.1, 1.0), (0.3, 4.0 * lateral_prediction_std(PerceptionConfig(), DT, 0.3, 0.3))):
+        env = gym.make("overtake-v0", config={"noise_position_std": sigma})
+        assert PaperPlanner(env).timing.merge_offset == pytest.approx(expected)
+        env.close()
+    assert CandidateTiming(PlannerConfig.from_dict({"extensions": {"merge_noise_sigmas": None}}), np.ones(2),
+                           0.3).merge_offset == 1.0
 
 
 def test_a_lane_change_at_constant_lateral_speed_is_tracked_without_lag_in_speed():
@@ -99,5 +173,7 @@ def test_perception_config_rejects_bad_values():
         PlannerConfig.from_dict({"perception": {"gain": 0.3}})
     with pytest.raises(ValueError, match="merge_lookahead"):
         PlannerConfig.from_dict({"extensions": {"merge_lookahead": -1.0}})
+    with pytest.raises(ValueError, match="merge_noise_sigmas"):
+        PlannerConfig.from_dict({"extensions": {"merge_noise_sigmas": 0.0}})
     with pytest.raises(ValueError, match="lateral must have shape"):
         Scene.from_observation(_obs([[10.0, 0.0]], [8.0]), 3, np.zeros(5), lateral=np.zeros((2, 2)))
