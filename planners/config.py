@@ -118,6 +118,8 @@ class ExtensionConfig:
     # move needs to be as gentle as a full one (planners.primitives.partial_lane_change_scale): a running pass
     # already in the passing lane then leaves it sooner; the passing leg counts it towards the gain
     min_lane_change_fraction: float = 0.3  # ... at least this fraction of the lane-change length
+    speed_passes: int = 1  # screenings at the admissible speed after the one at cruise speed, while the best
+    # pass is below overtake_min_scale (planners.search: the paper screens once; 1 = one such second pass)
     merge_offset: float | None = 1.0  # [m] a vehicle this far off its lane centre is changing lanes: the velocity
     # obstacle and the plan check also predict it at the lane centre it changes to (Scene.collision_traffic;
     # a lane change the prediction along the road does not show); None: off
@@ -145,6 +147,8 @@ class ExtensionConfig:
             _check_ranges(self, (("fallback_jerk", 0.1, 1000.0),))
         if self.merge_offset is not None:
             _check_ranges(self, (("merge_offset", 0.1, 2.0),))
+        if isinstance(self.speed_passes, bool) or not isinstance(self.speed_passes, int) or not 0 <= self.speed_passes <= 10:
+            raise ValueError(f"ExtensionConfig.speed_passes must be an integer in [0, 10], got {self.speed_passes!r}")
         if self.merge_noise_sigmas is not None:
             _check_ranges(self, (("merge_noise_sigmas", 0.5, 10.0),))
         budget = self.replan_admm_budget

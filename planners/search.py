@@ -236,16 +236,21 @@ def _evaluate_side(ctx: SearchContext, pass_lane: int) -> CandidateEvaluation:
     family, searched, s_res = _screen(ctx, front, home_y, pass_lane, offset, v_nom)
     overtaking = searched[family.kind[searched] == OVERTAKE]
     best = select_candidate(s_res[overtaking]) if len(overtaking) else None
-    if best is not None and s_res[overtaking[best]] < cfg.overtake_min_scale:
-        # Second pass at the speed the first pass could admit: the nominal timing (and the
+    for _ in range(cfg.extensions.speed_passes):
+        if best is None or s_res[overtaking[best]] >= cfg.overtake_min_scale:
+            break
+        # Another pass at the speed the last pass could admit: the nominal timing (and the
         # passing-leg length) then matches the speed the overtake would really be driven at.
-        first = (family, searched, s_res, v_nom)
+        last = (family, searched, s_res, v_nom)
         keep_speed = s_res[0] * v_nom  # lane keeping keeps its cruise-speed verdict
         v_nom = float(max(s_res[overtaking[best]] * v_nom, 0.5))
         family, searched, s_res = _screen(ctx, front, home_y, pass_lane, offset, v_nom)
         s_res[0] = keep_speed / v_nom
-        if not np.isfinite(s_res[family.kind == OVERTAKE]).any():  # nothing at that speed: keep pass 1
-            family, searched, s_res, v_nom = first
+        if not np.isfinite(s_res[family.kind == OVERTAKE]).any():  # nothing at that speed: keep the last pass
+            family, searched, s_res, v_nom = last
+            break
+        overtaking = searched[family.kind[searched] == OVERTAKE]
+        best = select_candidate(s_res[overtaking]) if len(overtaking) else None
     overtaking = searched[family.kind[searched] == OVERTAKE]
     v_front = math.nan if front is None else float(scene.velocity[front, 0])
     admissible = overtaking[overtake_admissible(s_res[overtaking], v_nom, v_front, cfg, ctx.running_overtake)]

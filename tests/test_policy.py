@@ -96,6 +96,29 @@ def test_passes_behind_a_blocker_that_pulls_away():
     assert info["is_success"] and not info["crashed"]
 
 
+def test_screening_again_at_the_admissible_speed_finds_the_pass_behind_a_blocker_close_ahead():
+    """Fig. 8's situation closing fast (8 m/s at 16 m on the slow car, the blocker 2.4 m behind it
+    at 9.5 m/s): at cruise speed the best pass admits s = 0.74 (11.1 m/s); screened once more at
+    that speed (the paper screens once; ``speed_passes=1``) it is still below ``overtake_min_scale``,
+    so the first replan brakes in an emergency. Screening again at each pass's admissible speed
+    (``speed_passes=3``) admits the pass behind the blocker at 9.8 m/s: no emergency."""
+    env = gym.make("overtake-slowdown-v0")
+    scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 14.76},
+                "vehicles": [{"lane": 1, "x": 80.9, "speed": 6.7}, {"lane": 0, "x": 78.5, "speed": 9.5}]}
+    once = PaperPlanner(env, config=PlannerConfig(extensions=ExtensionConfig(speed_passes=1)))
+    planner = PaperPlanner(env, config=PlannerConfig(extensions=ExtensionConfig(speed_passes=3)))
+    for policy, first_kind in ((once, "fallback"), (planner, "overtake")):
+        obs, _ = env.reset(seed=0, options={"scenario": scenario})
+        policy.reset()
+        policy.predict(obs)
+        assert policy.plan.kind == first_kind
+    assert once.plan.emergency and planner.plan.scale >= planner.config.overtake_min_scale
+    info, _, _ = _episode(env, planner, seed=0, scenario=scenario)
+    assert info["is_success"] and not info["crashed"] and planner.last_info["emergency_steps"] == 0
+    with pytest.raises(ValueError, match="speed_passes"):
+        ExtensionConfig(speed_passes=-1)
+
+
 @pytest.mark.parametrize("env_id,seeds", [("overtake-v0", range(6)), ("overtake-slowdown-v0", range(3))])
 def test_closed_loop_sample_of_seeds(env_id, seeds):
     env = gym.make(env_id)
