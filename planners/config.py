@@ -147,7 +147,8 @@ class ExtensionConfig:
             _check_ranges(self, (("fallback_jerk", 0.1, 1000.0),))
         if self.merge_offset is not None:
             _check_ranges(self, (("merge_offset", 0.1, 2.0),))
-        if isinstance(self.speed_passes, bool) or not isinstance(self.speed_passes, int) or not 0 <= self.speed_passes <= 10:
+        passes = self.speed_passes
+        if isinstance(passes, bool) or not isinstance(passes, int) or not 0 <= passes <= 10:
             raise ValueError(f"ExtensionConfig.speed_passes must be an integer in [0, 10], got {self.speed_passes!r}")
         if self.merge_noise_sigmas is not None:
             _check_ranges(self, (("merge_noise_sigmas", 0.5, 10.0),))
