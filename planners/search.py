@@ -251,7 +251,6 @@ def _evaluate_side(ctx: SearchContext, pass_lane: int) -> CandidateEvaluation:
             break
         overtaking = searched[family.kind[searched] == OVERTAKE]
         best = select_candidate(s_res[overtaking]) if len(overtaking) else None
-    overtaking = searched[family.kind[searched] == OVERTAKE]
     v_front = math.nan if front is None else float(scene.velocity[front, 0])
     admissible = overtaking[overtake_admissible(s_res[overtaking], v_nom, v_front, cfg, ctx.running_overtake)]
     ranking = admissible[preference_order(s_res[admissible])]

@@ -3,10 +3,13 @@ its closed form and a simulation, a lane change's lateral speed, association thr
 slots, the merge prediction it feeds (Scene.collision_traffic), its noise-aware threshold and the
 config checks."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import overtake_env  # noqa: F401
 from overtake_env.features import DecodedObservation
+from planners import PaperPlanner
 from planners.config import PlannerConfig
 from planners.perception import (
     LateralFilter,
@@ -93,11 +96,6 @@ def test_the_merge_threshold_keeps_noise_from_making_phantom_mergers_and_still_s
 
 
 def test_the_planner_judges_merges_with_the_threshold_of_its_env_noise():
-    import gymnasium as gym
-
-    import overtake_env  # noqa: F401
-    from planners import PaperPlanner
-
     for sigma, expected in ((0.1, 1.0), (0.3, 4.0 * lateral_prediction_std(PerceptionConfig(), DT, 0.3, 0.3))):
         env = gym.make("overtake-v0", config={"noise_position_std": sigma})
         assert PaperPlanner(env).timing.merge_offset == pytest.approx(expected)
