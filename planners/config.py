@@ -118,7 +118,7 @@ class ExtensionConfig:
     # move needs to be as gentle as a full one (planners.primitives.partial_lane_change_scale): a running pass
     # already in the passing lane then leaves it sooner; the passing leg counts it towards the gain
     min_lane_change_fraction: float = 0.3  # ... at least this fraction of the lane-change length
-    speed_passes: int = 1  # screenings at the admissible speed after the one at cruise speed, while the best
+    speed_passes: int = 3  # screenings at the admissible speed after the one at cruise speed, while the best
     # pass is below overtake_min_scale (planners.search: the paper screens once; 1 = one such second pass)
     merge_offset: float | None = 1.0  # [m] a vehicle this far off its lane centre is changing lanes: the velocity
     # obstacle and the plan check also predict it at the lane centre it changes to (Scene.collision_traffic;

@@ -481,7 +481,7 @@ class PaperPlanner:
             assessment,
             assessment.ego_lane,
             False,
-            CandidateTiming(self.config, self.semi_axes),
+            CandidateTiming(self.config, self.semi_axes, self.position_sigma, self.dt),
             time_scale_unneeded=True,
         )
         return evaluate_situation(ctx)

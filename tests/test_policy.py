@@ -66,16 +66,19 @@ def test_lane_keeping_drives_at_cruise_speed_when_only_a_slow_pass_is_admissible
     """The passing lanes admit a pass only at a blocking car's speed (a second screening pass at that
     nominal speed), so the planner keeps its lane; with 80 m free ahead that lane keeping drives
     towards the cruise speed, not at the blocked pass's speed (6 m/s). Over the normalised arc length
-    of the 430 m lane-keeping path (extensions.arc_length_parameter) the time scaling ramps the
-    acceleration up more gently than over the primitives' u (speed 9.7 against 12.1 m/s after 3 s)."""
+    of the lane-keeping path (extensions.arc_length_parameter) the time scaling ramps the
+    acceleration up more gently than over the primitives' u (speed 9.7 against 12.1 m/s after 3 s
+    with one screening at the pass's speed). With the default speed_passes the side is screened
+    again at the slower pass's speed, and the lane-keeping path, as long as that pass's leg plus two
+    lane changes, is shorter: the ramp is gentler still (9.0 m/s after 3 s), and still rising."""
     env = gym.make("overtake-dense-v0", config={"duration": 3.0})
     scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 8.0},
                 "vehicles": [{"lane": 1, "x": 140.0, "speed": 6.0}, {"lane": 2, "x": 72.0, "speed": 8.0},
                              {"lane": 0, "x": 97.0, "speed": 6.0}]}
     info, states, actions = _episode(env, PaperPlanner(env), seed=0, scenario=scenario)
     assert set(states) == {"SYSTEM-RUN/FOLLOW-LANE"} and not info["crashed"]
-    assert info["speed"] > 9.0 and info["lane_index"] == 1
-    assert np.all(actions[-10:, 0] > 0.5)  # still accelerating towards the cruise speed
+    assert info["speed"] > 8.5 and info["lane_index"] == 1  # from 8 m/s, not down to the pass's 6 m/s
+    assert np.all(np.diff(actions[-10:, 0]) > 0) and actions[-1, 0] > 0.5  # still ramping up towards cruise
 
 
 def test_passes_behind_a_blocker_that_pulls_away():
@@ -394,10 +397,12 @@ def test_a_fallback_that_would_brake_beyond_comfort_escapes_into_the_free_lane()
     back to the home lane needs an emergency brake (3 steps at the action bound). Rule escape_lane
     brakes comfortably behind the 9 m/s car instead: no emergency step (the rule is opt-in). The
     situation arises with the paper's lane changes out of full length (``partial_lane_change`` off; with
-    the default shorter ones this start needs no emergency brake) on the primitives' own u."""
+    the default shorter ones this start needs no emergency brake) on the primitives' own u, screened
+    once more at the admissible speed (``speed_passes=1``; with the default 3 the pass behind the 9 m/s
+    car is found without an emergency either)."""
     env = gym.make("overtake-slowdown-v0")
     paper_geometry = PlannerConfig.from_dict(
-        {"extensions": {"partial_lane_change": False, "arc_length_parameter": False}})
+        {"extensions": {"partial_lane_change": False, "arc_length_parameter": False, "speed_passes": 1}})
     off = PaperPlanner(env, config=paper_geometry)
     info_off, _, _ = _episode(env, off, seed=10007)
     planner = PaperPlanner(env, config=paper_geometry.with_rules({"escape_lane": True}))
