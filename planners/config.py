@@ -46,6 +46,8 @@ class RulesConfig:
     fallback_lane: bool = True  # the fallback steers one lane towards home, holding beside a car alongside
     drop_back: bool = True  # an aborted pass drops back behind the vehicle it was passing before merging back
     escape_lane: bool = False  # opt-in: a fallback that would brake beyond comfort brakes into a free adjacent lane
+    held_behind: bool = False  # opt-in: below cruise, a slower front vehicle is detected within the cruise-speed
+    # following distance
 
     def __post_init__(self) -> None:
         for f in fields(self):

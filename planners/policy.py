@@ -42,6 +42,7 @@ from planners.behaviour import (
     BrokerState,
     DecisionBroker,
     Event,
+    Finding,
     Recommendation,
     abort_event,
     abort_is_safe,
@@ -53,7 +54,15 @@ from planners.fallback import braking_conflict, follow_speed, gap_follow_speed, 
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, ellipse_semi_axes, single_observation
 from planners.perception import LateralFilter
 from planners.primitives import OVERTAKE, CandidateSet, bicycle_course_curvature, prompt_lane_keeping
-from planners.rules import drop_back_speed, escape_lane, fallback_target, follower_speed, hold_lane, start_blocked
+from planners.rules import (
+    drop_back_speed,
+    escape_lane,
+    fallback_target,
+    follower_speed,
+    held_behind,
+    hold_lane,
+    start_blocked,
+)
 from planners.scene import Scene
 from planners.search import CandidateEvaluation, SearchContext, evaluate_situation, overtaken_vehicle
 from planners.selector import load_selector
@@ -301,6 +310,15 @@ class PaperPlanner:
             time_scale_unneeded=time_scale_unneeded,
         )
 
+    def _assess(self, scene: Scene) -> Assessment:
+        """The Situation Assessment (II-B 1) of ``scene``, with rule held_behind where it is on."""
+        cfg = self.config
+        assessment = assess(scene.decoded, LANE_WIDTH, self.lanes_count, cfg.assessment)
+        if cfg.rules.held_behind and held_behind(scene, assessment, cfg):
+            findings = (assessment.findings - {Finding.CLEAR_VIEW}) | {Finding.FRONT_VEHICLE_DETECTED}
+            assessment = replace(assessment, findings=findings)
+        return assessment
+
     # ------------------------------------------------------------------ replanning (modular control)
     def _replan(self, scene: Scene) -> None:
         """One replan: the paper's pipeline (Fig. 2, Fig. 6) as numbered stages."""
@@ -312,7 +330,7 @@ class PaperPlanner:
         running = self.broker.state is BrokerState.RUN_OVERTAKE
         self.front_passed = self.front_passed and running
         # 0. Situation assessment (II-B 1); the home lane is the lane of the slow traffic, every manoeuvre returns to it
-        assessment = assess(scene.decoded, LANE_WIDTH, self.lanes_count, cfg.assessment)
+        assessment = self._assess(scene)
         if self.home_lane is None:
             self.home_lane = assessment.ego_lane
         # 1.-4. Candidates, selection with widening, VO screening, time scaling of the ranked admissible ones
@@ -475,7 +493,7 @@ class PaperPlanner:
         (the time scaling runs on a scratch solver)."""
         obs, _ = single_observation(observation, self.layout.size, type(self).__name__)
         scene = self._scene(self.layout.decode(obs), obs)
-        assessment = assess(scene.decoded, LANE_WIDTH, self.lanes_count, self.config.assessment)
+        assessment = self._assess(scene)
         ctx = self._context(
             scene,
             assessment,

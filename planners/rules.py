@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from planners.behaviour import lane_index
+from planners.behaviour import Assessment, lane_index
 from planners.config import PlannerConfig
 from planners.evaluation import CandidateEvaluation
 from planners.fallback import gap_follow_speed
@@ -33,6 +33,7 @@ __all__ = [
     "fallback_lane",
     "fallback_target",
     "follower_speed",
+    "held_behind",
     "hold_lane",
     "pass_speed",
     "platoon_end",
@@ -330,3 +331,20 @@ def follower_speed(scene: Scene, lanes: np.ndarray, leader: int | None, config: 
         room = 0.0 if scene.oncoming[leader] else gap_follow_speed(gap, v_leader, config)
         v_min = min(v_min, max(v_leader, room, 0.0))  # an oncoming leader allows nothing
     return float(v_min)
+
+
+def held_behind(scene: Scene, assessment: Assessment, config: PlannerConfig) -> bool:
+    """Rule ``held_behind``. Situation: following a slower vehicle below cruise speed, the lane
+    keeping's velocity obstacle holds the ego at that vehicle's speed a little beyond the following
+    distance of the ego's own (low) speed, ``s0 + T v``: the Situation Assessment never detects the
+    front vehicle, no overtake is ever considered and the ego follows to the end of the episode.
+    Returns whether the front vehicle, same-direction and slower than cruise, is within the
+    following distance at cruise speed, ``s0 + T v_desired`` (where the ego at cruise would detect
+    it). Off: the paper's detection, ``s0 + T v`` alone.
+    """
+    front = assessment.front_index
+    if front is None or assessment.front_detected or assessment.front_oncoming:
+        return False
+    a = config.assessment
+    slower = float(scene.velocity[front, 0]) < config.desired_speed
+    return slower and assessment.front_gap < a.standstill_distance + a.time_headway * config.desired_speed

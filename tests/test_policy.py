@@ -81,6 +81,25 @@ def test_lane_keeping_drives_at_cruise_speed_when_only_a_slow_pass_is_admissible
     assert np.all(np.diff(actions[-10:, 0]) > 0) and actions[-1, 0] > 0.5  # still ramping up towards cruise
 
 
+def test_held_behind_a_slow_car_below_cruise_the_planner_overtakes_at_once():
+    """At 5.6 m/s, 28 m (bumper to bumper) behind a 5.3 m/s car, the lane keeping's velocity obstacle
+    holds the ego at about the car's speed just beyond the following distance of its own speed
+    (5 + 3 * 5.6 = 21.8 m): the paper's Situation Assessment does not detect the front vehicle and
+    the ego follows until the gap drifts within it (here after more than 10 s; where it never does,
+    the episode times out, docs/planner-case-histories.md). With rule held_behind (opt-in) the
+    slower car is detected within the cruise-speed following distance and passed at once."""
+    scenario = {"ego": {"lane": 0, "x": 60.0, "speed": 5.6},
+                "vehicles": [{"lane": 0, "x": 93.0, "speed": 5.3}, {"lane": 1, "x": 180.0, "speed": 5.2}]}
+    first_overtake = {}
+    for held in (False, True):
+        env = gym.make("overtake-dense-v0", config={"duration": 20.0})
+        planner = PaperPlanner(env, config=PlannerConfig().with_rules({"held_behind": held}))
+        info, states, _ = _episode(env, planner, seed=0, scenario=scenario)
+        assert not info["crashed"]
+        first_overtake[held] = states.index("SYSTEM-RUN/OVERTAKE") if "SYSTEM-RUN/OVERTAKE" in states else len(states)
+    assert first_overtake[False] > 100 and first_overtake[True] <= 3
+
+
 def test_passes_behind_a_blocker_that_pulls_away():
     env = gym.make("overtake-slowdown-v0")
     planner = HeuristicPerturbationPlanner(env)

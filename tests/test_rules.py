@@ -290,6 +290,20 @@ def test_start_blocked_beside_a_car_in_a_lane_it_enters():
     assert not R.start_blocked(_scene(middle, [6.5, 7.0], 8.0, 7.0), None, CFG)
 
 
+def test_held_behind_detects_a_slower_front_vehicle_within_the_cruise_following_distance():
+    """Below cruise, a slower front vehicle beyond s0 + T v but within s0 + T v_desired (5 + 3 * 15 =
+    50 m bumper to bumper) is detected; not a faster one, not one beyond that, not an oncoming one,
+    and nothing changes where the paper's detection already holds."""
+    scene = _scene([[28.0, 0.0], [-4.0, 4.0]], [5.3, 5.6], 0.0, 5.8)
+    found = SimpleNamespace(front_index=0, front_detected=False, front_oncoming=False, front_gap=23.0)
+    assert R.held_behind(scene, found, CFG)
+    assert not R.held_behind(scene, SimpleNamespace(**{**vars(found), "front_gap": 51.0}), CFG)
+    assert not R.held_behind(scene, SimpleNamespace(**{**vars(found), "front_detected": True}), CFG)
+    assert not R.held_behind(scene, SimpleNamespace(**{**vars(found), "front_oncoming": True}), CFG)
+    assert not R.held_behind(scene, SimpleNamespace(**{**vars(found), "front_index": None}), CFG)
+    assert not R.held_behind(_scene([[28.0, 0.0]], [15.5], 0.0, 5.8), found, CFG)  # not slower than cruise
+
+
 def test_side_switch_moves_a_crawling_pass_to_a_faster_lane_on_its_side():
     """A running pass keeps its lane unless driven more than side_switch_gain below cruise and another
     lane on the same side of the home lane (never across it) is feasible that much faster."""
