@@ -141,6 +141,11 @@ class AssessmentConfig(FromDictMixin):
         for f in fields(self):
             check_number("AssessmentConfig", f.name, getattr(self, f.name), 0.0, f.name != "vehicle_length")
 
+    def following_distance(self, speed: Any) -> Any:
+        """The desired safety following distance ``standstill_distance + time_headway * speed`` [m]
+        (bumper to bumper) at ``speed`` [m/s], a number or an array."""
+        return self.standstill_distance + self.time_headway * speed
+
 
 @dataclass(frozen=True)
 class Assessment:
@@ -250,7 +255,7 @@ def assess(
 
     # Front vehicle: nearest ahead in the ego lane; following distance per eq. "s0 + T v".
     ahead = on_road & (vehicle_lane == ego_lane) & (rel[:, 0] > 0.0)
-    following = config.standstill_distance + config.time_headway * np.maximum(max(ego_vx, 0.0), closing)
+    following = config.following_distance(np.maximum(max(ego_vx, 0.0), closing))
     if np.any(ahead):
         k = int(np.argmin(np.where(ahead, rel[:, 0], np.inf)))
         front_index: int | None = k
@@ -262,7 +267,7 @@ def assess(
     else:
         front_index, front_gap, front_closing, headway, ttc = None, math.inf, 0.0, math.inf, math.inf
         oncoming, front = False, False
-        follow_dist = config.standstill_distance + config.time_headway * max(ego_vx, 0.0)
+        follow_dist = config.following_distance(max(ego_vx, 0.0))
 
     # Side vehicles: adjacent lane and inside the (approach-speed widened) longitudinal window.
     adjacent = on_road & (np.abs(vehicle_lane - ego_lane) == 1)

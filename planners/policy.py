@@ -316,7 +316,9 @@ class PaperPlanner:
         assessment = assess(scene.decoded, LANE_WIDTH, self.lanes_count, cfg.assessment)
         if cfg.rules.held_behind and held_behind(scene, assessment, cfg):
             findings = (assessment.findings - {Finding.CLEAR_VIEW}) | {Finding.FRONT_VEHICLE_DETECTED}
-            assessment = replace(assessment, findings=findings)
+            # the distance it was detected within, so front_gap < following_distance holds as in assess
+            follow = cfg.assessment.following_distance(cfg.desired_speed)
+            assessment = replace(assessment, findings=findings, following_distance=follow)
         return assessment
 
     # ------------------------------------------------------------------ replanning (modular control)

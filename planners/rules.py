@@ -345,6 +345,5 @@ def held_behind(scene: Scene, assessment: Assessment, config: PlannerConfig) -> 
     front = assessment.front_index
     if front is None or assessment.front_detected or assessment.front_oncoming:
         return False
-    a = config.assessment
     slower = float(scene.velocity[front, 0]) < config.desired_speed
-    return slower and assessment.front_gap < a.standstill_distance + a.time_headway * config.desired_speed
+    return slower and assessment.front_gap < config.assessment.following_distance(config.desired_speed)
