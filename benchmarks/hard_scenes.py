@@ -5,8 +5,9 @@ plays any registered policy on every scene with the harness's own episode loop a
 (:func:`benchmarks.runner._play`, :func:`benchmarks.metrics.episode_metrics`).
 
 Kinds (:data:`KINDS`): a fast car closing from behind in the passing lane, a fast oncoming car, a
-platoon of slow cars, a very slow (or stopped) front car, a close slow start, a three-lane squeeze;
-plus ``unavoidable``: scenes that no policy can drive without a collision (see below).
+platoon of slow cars, a very slow (or stopped) front car, a close slow start, a three-lane squeeze,
+a car alongside at matched speed (side by side behind slow traffic); plus ``unavoidable``: scenes
+that no policy can drive without a collision (see below).
 
 Feasibility rule. A scene is *feasible* unless it is declared infeasible by construction, with the
 physical argument in its ``note`` (the ego's 5 m/s^2 acceleration/braking limit cannot open the gap
@@ -44,6 +45,7 @@ KINDS = {
     "very-slow-front": "a very slow or stopped front car",
     "close-start": "a close slow start (small gap to a much slower front car)",
     "squeeze": "a three-lane squeeze (traffic beside and ahead in the other lanes)",
+    "side-by-side": "following slow traffic with a car alongside in the passing lane at about the ego's speed",
     "unavoidable": "no policy avoids a collision (infeasible by construction)",
 }
 """Scene kind -> what it is."""
@@ -221,6 +223,19 @@ SITUATIONS: tuple[Situation, ...] = (
     Situation("squeeze-dense-reactive-mobil", "squeeze", DR,
               _spec(1, 14, _v(1, E + 32, 6), _v(0, E - 5, 12), _v(2, E + 5, 12), _v(0, E + 90, 8)),
               "reactive (IDM + MOBIL): middle lane, 12 m/s cars beside on both sides, a slow car ahead left"),
+    # --- side by side behind slow traffic: pull ahead of (or drop behind) the car alongside to pass
+    Situation("side-by-side-matched-speed", "side-by-side", DN,
+              _spec(0, 5.0, _v(1, E + 1, 5.6), _v(0, E + 40, 5.3), _v(1, E + 90, 5.2)),
+              "left lane at 5 m/s, a 5.3 m/s car 35 m ahead, a 5.6 m/s car alongside in the middle lane"),
+    Situation("side-by-side-car-just-behind", "side-by-side", DN,
+              _spec(0, 5.8, _v(1, E - 4, 5.6), _v(0, E + 28, 5.3), _v(1, E + 73, 5.2)),
+              "left lane at 5.8 m/s, a 5.3 m/s car 23 m ahead, a 5.6 m/s car 4 m behind in the middle lane"),
+    Situation("side-by-side-middle-lane-both-sides", "side-by-side", DN,
+              _spec(1, 6.0, _v(1, E + 35, 5.5), _v(0, E + 2, 6.0), _v(2, E - 3, 5.8), _v(0, E + 120, 6.5)),
+              "middle lane behind a 5.5 m/s car, 6 m/s cars alongside on both sides"),
+    Situation("side-by-side-reactive", "side-by-side", DR,
+              _spec(0, 5.5, _v(1, E, 5.8), _v(0, E + 35, 5.3), _v(1, E + 100, 6.0)),
+              "reactive (IDM + MOBIL): left lane behind a 5.3 m/s car, a 5.8 m/s car alongside in the middle lane"),
     # --- infeasible by construction
     Situation("unavoidable-front-3m-boxed-in", "unavoidable", DN,
               _spec(1, 15, _v(1, E + 8, 5), _v(0, E, 15), _v(2, E, 15)),
