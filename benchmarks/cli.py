@@ -423,6 +423,7 @@ DELEGATED = {
     "svm-dataset": ("benchmarks.svm_dataset", "main_generate", "generate the selector's labelled data set"),
     "svm-train": ("benchmarks.svm_dataset", "main_train", "train the SVM-RBF primitive selector"),
     "planner-speed": ("benchmarks.planner_speed", "main", "replan cycle and stages vs Frenet, toppra"),
+    "replan-ab": ("benchmarks.replan_ab", "main", "two planner versions side by side: replan cycle, outcomes"),
     "env-speed": ("benchmarks.env_speed", "main", "env steps/s against highway-fast-v0"),
 }
 """Subcommands that hand their arguments to another module's ``main`` (``overtake-bench NAME --help``)."""
