@@ -336,9 +336,11 @@ class CandidateSet:
         idx = idx.reshape(-1)
         if idx.size and (idx.min() < -n or idx.max() >= n):
             raise ValueError(f"indices out of range for {n} candidates")
-        return CandidateSet(
-            self.control_points[idx], self.kind[idx], self.lateral_index[idx], self.longitudinal_index[idx]
-        )
+        # Rows of a validated set are valid: built without __post_init__'s checks and copies.
+        out = object.__new__(CandidateSet)
+        for name in ("control_points", "kind", "lateral_index", "longitudinal_index"):
+            object.__setattr__(out, name, _readonly(getattr(self, name)[idx]))
+        return out
 
     def concatenate(self, other: CandidateSet) -> CandidateSet:
         """This set followed by ``other``."""
@@ -421,7 +423,7 @@ class CandidateSet:
             value *= tau
             value += coeffs[j]
         value = value.reshape(max_order + 1, 2, n, -1)
-        return [np.moveaxis(value[order], 0, -1) for order in range(max_order + 1)]
+        return [value[order].transpose(1, 2, 0) for order in range(max_order + 1)]  # (N, k, 2) views
 
     def arc_length_derivatives(self, fraction: np.ndarray, max_order: int = 3, *,
                                n_dense: int = 16) -> list[np.ndarray]:
@@ -471,8 +473,20 @@ class CandidateSet:
         u_grid, s, _ = self._arc_length_nodes(_check_n_dense(n_dense))
         return u_grid, s
 
+    @cached_property
+    def _arc_cache(self) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        # Per-set cache of the arc-length tables by n_dense (the set is immutable; arrays read-only).
+        return {}
+
     def _arc_length_nodes(self, n_dense: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        # Grid u (M,), s(u) (N, M) and ds/du (N, M) with M = 1 + 3 (n_dense - 1).
+        # Grid u (M,), s(u) (N, M) and ds/du (N, M) with M = 1 + 3 (n_dense - 1), computed once per set.
+        cache = self._arc_cache
+        if n_dense not in cache:
+            u_grid, s, ds_du = self._arc_length_nodes_uncached(n_dense)
+            cache[n_dense] = (u_grid, _readonly(s), _readonly(ds_du))
+        return cache[n_dense]
+
+    def _arc_length_nodes_uncached(self, n_dense: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d12, u_grid = _dense_tables(n_dense)
         n = len(self)
         m = n_dense

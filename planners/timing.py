@@ -63,6 +63,7 @@ class CandidateTiming:
         self.guess: tuple[np.ndarray, np.ndarray] | None = None  # the SCP's initial speed guess of this replan
         self.keepable: _Timed | None = None  # the executing plan's rest (plan_reuse)
         self._timed: list[_Timed] = []  # this replan's converged SCP plans and kept rests
+        self._single: dict[tuple[int, int], tuple[CandidateSet, CandidateSet]] = {}  # this replan's one-candidate sets
         self.new_replan()
 
     def new_replan(self, previous: TimedTrajectory | None = None, t: float = 0.0, dx: float = 0.0) -> None:
@@ -88,6 +89,7 @@ class CandidateTiming:
             if rest is not None and rest.duration >= ext.plan_reuse_horizon:
                 self.keepable = (rest, timed[1], timed[2], timed[3] + t)
         self._timed = []
+        self._single = {}
 
     def start_acceleration(self, last_acceleration: float) -> float:
         """a0 of eq. (13): the last commanded acceleration within the bounds of eq. (14)."""
@@ -189,14 +191,23 @@ class CandidateTiming:
         """Candidate ``j``'s path ``[X, X', ...]`` (each (k, 2)) at the time scaling's path parameter ``u``: the
         normalised arc length with ``extensions.arc_length_parameter`` (:meth:`CandidateSet.arc_length_derivatives`),
         else the primitives' own ``u`` (the paper's)."""
-        one = family.subset([j])
+        one = self._one(family, j)
         if self.config.extensions.arc_length_parameter:
             return [a[0] for a in one.arc_length_derivatives(u, max_order)]
         return [a[0] for a in one.derivatives(u, max_order)]
 
     def _path_xy(self, family: CandidateSet, j: int) -> np.ndarray:
         """Candidate ``j``'s path points (k, 2) at the output samples ``u_out``."""
-        return family.subset([j]).derivatives(self.u_out, 0)[0][0]
+        return self._one(family, j).derivatives(self.u_out, 0)[0][0]
+
+    def _one(self, family: CandidateSet, j: int) -> CandidateSet:
+        """Candidate ``j`` of ``family`` alone, built once per replan (its arc-length table and
+        coefficients are then computed once for all its samplings)."""
+        key = (id(family), int(j))
+        entry = self._single.get(key)
+        if entry is None or entry[0] is not family:  # the family is held, so its id is not reused meanwhile
+            entry = self._single[key] = (family, family.subset([j]))
+        return entry[1]
 
     def collision_traffic(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The traffic the velocity obstacle and the plan check predict (:meth:`planners.scene.Scene.collision_traffic`
