@@ -127,6 +127,9 @@ class ExtensionConfig:
     # a lane change the prediction along the road does not show); None: off
     merge_lookahead: float = 0.3  # [s] with the lateral filter (PlannerConfig.perception), that offset is judged
     # this far ahead at the filtered lateral velocity
+    arrival_offset: float | None = None  # [m] with the lateral filter, a vehicle this far off the centre of the lane
+    # it is in and moving towards it is also predicted at that centre (a lane change ending there, which the
+    # merge offset no longer flags once the vehicle is in the lane); None: off (opt-in, docs/planner.md)
     merge_noise_sigmas: float | None = 4.0  # the offset is at least this many std of that lateral prediction at
     # the env's perception noise (planners.perception.merge_threshold): noise alone then rarely makes a phantom
     # merger (at sigma 0.3 m: 1.53 m); None: merge_offset as given
@@ -149,6 +152,8 @@ class ExtensionConfig:
             _check_ranges(self, (("fallback_jerk", 0.1, 1000.0),))
         if self.merge_offset is not None:
             _check_ranges(self, (("merge_offset", 0.1, 2.0),))
+        if self.arrival_offset is not None:
+            _check_ranges(self, (("arrival_offset", 0.0, 2.0),))
         passes = self.speed_passes
         if isinstance(passes, bool) or not isinstance(passes, int) or not 0 <= passes <= 10:
             raise ValueError(f"ExtensionConfig.speed_passes must be an integer in [0, 10], got {self.speed_passes!r}")

@@ -212,7 +212,8 @@ class CandidateTiming:
     def collision_traffic(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The traffic the velocity obstacle and the plan check predict (:meth:`planners.scene.Scene.collision_traffic`
         with the merge prediction's noise-aware threshold :attr:`merge_offset`)."""
-        return scene.collision_traffic(self.merge_offset, self.config.extensions.merge_lookahead)
+        ext = self.config.extensions
+        return scene.collision_traffic(self.merge_offset, ext.merge_lookahead, ext.arrival_offset)
 
     def verified(self, traj: TimedTrajectory, scene: Scene, whole: bool = True) -> bool:
         """Stage 5: the timed plan against the constant-velocity prediction of every observed vehicle

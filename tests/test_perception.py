@@ -160,6 +160,29 @@ def test_merge_prediction_uses_the_filtered_lateral_state_ahead():
                                [[10.0, 5.5], [10.0, 8.0]])
 
 
+def test_arrival_offset_predicts_a_car_ending_its_lane_change_at_the_lane_centre():
+    """A car 1.2 m past lane 1's centre towards lane 2 and moving back to it (arriving from lane 2,
+    as in the dense-reactive tuning collisions at sigma 0.3): below the 1.53 m merge offset it is
+    predicted only where it is; with ``arrival_offset`` also at lane 1's centre. Moving away from the
+    centre, or within the offset of it, it is not (that is the merge offset's case)."""
+    velocity = np.array([[6.0, 0.0]])
+
+    def traffic(y, vy, arrival):
+        scene = Scene(np.array([[6.0, y]]), velocity, 14.0, 1.7, 0.0, 3, lateral=np.array([[y, vy]]))
+        return scene.collision_traffic(1.53, lookahead=0.3, arrival_offset=arrival)
+
+    assert len(traffic(5.2, -1.5, None)[0]) == 1
+    p, v, src = traffic(5.2, -1.5, 0.5)
+    np.testing.assert_allclose(p, [[6.0, 5.2], [6.0, 4.0]])
+    np.testing.assert_array_equal(src, [0, 0])
+    np.testing.assert_allclose(v, [velocity[0], velocity[0]])
+    assert len(traffic(5.2, +0.4, 0.5)[0]) == 1  # drifting away (not past the merge offset ahead)
+    assert len(traffic(4.3, -1.5, 0.5)[0]) == 1  # 0.3 m off: within the arrival offset
+    np.testing.assert_allclose(traffic(2.9, +1.5, 0.5)[0], [[6.0, 2.9], [6.0, 4.0]])  # arriving from below
+    with pytest.raises(ValueError, match="arrival_offset"):
+        PlannerConfig.from_dict({"extensions": {"arrival_offset": -0.1}})
+
+
 def test_perception_config_rejects_bad_values():
     with pytest.raises(TypeError, match="lateral_filter"):
         PerceptionConfig(lateral_filter=1)
