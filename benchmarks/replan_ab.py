@@ -87,7 +87,7 @@ def _outcome(info: dict[str, Any]) -> str:
         return "collision"
     if info.get("is_success"):
         return "success"
-    return "offroad" if not info.get("on_road", True) else "timeout"
+    return "offroad" if info.get("offroad") else "timeout"
 
 
 # --------------------------------------------------------------------------- statistics (pure)
