@@ -93,14 +93,16 @@ def _outcome(info: dict[str, Any]) -> str:
 # --------------------------------------------------------------------------- statistics (pure)
 
 def side_summary(result: dict[str, Any]) -> dict[str, float]:
-    """Replan cycle median / p99 / mean and per-step p99 [ms] of one worker's result."""
-    cycles = 1e3 * np.array([t for e in result["episodes"] for t in e["cycle_s"]], dtype=float)
-    steps = 1e3 * np.array([t for e in result["episodes"] for t in e["step_s"]], dtype=float)
-    if cycles.size == 0:
+    """Replan cycle median / p99 / mean and per-step p99 [ms] of one worker's result
+    (:func:`benchmarks.planner_speed.summary`)."""
+    from benchmarks.planner_speed import summary  # the driver's side only (a worker may be another version)
+
+    cycles = summary([t for e in result["episodes"] for t in e["cycle_s"]])
+    if cycles["n"] == 0:
         raise ValueError("no replanning step was timed (every episode empty?)")
-    return {"replans": int(cycles.size), "cycle_median_ms": float(np.median(cycles)),
-            "cycle_p99_ms": float(np.percentile(cycles, 99)), "cycle_mean_ms": float(cycles.mean()),
-            "step_p99_ms": float(np.percentile(steps, 99))}
+    steps = summary([t for e in result["episodes"] for t in e["step_s"]])
+    return {"replans": cycles["n"], "cycle_median_ms": cycles["median_ms"], "cycle_p99_ms": cycles["p99_ms"],
+            "cycle_mean_ms": cycles["mean_ms"], "step_p99_ms": steps["p99_ms"]}
 
 
 STATS = ("cycle_median_ms", "cycle_p99_ms", "cycle_mean_ms", "step_p99_ms")

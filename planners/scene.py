@@ -122,11 +122,12 @@ class Scene:
         else:
             y, vy = self.lateral[:, 0], self.lateral[:, 1]
             centre = LANE_WIDTH * np.round(y / LANE_WIDTH)
-            changing = (np.abs(y - centre) > merge_offset) | (np.abs(y + lookahead * vy - centre) > merge_offset)
+            off = y - centre
+            changing = (np.abs(off) > merge_offset) | (np.abs(y + lookahead * vy - centre) > merge_offset)
             up = np.where(vy != 0.0, vy > 0.0, y > centre)  # a track without a lateral speed yet: the side it is off
             target = np.where(up, np.floor(y / LANE_WIDTH) + 1.0, np.ceil(y / LANE_WIDTH) - 1.0)
             if arrival_offset is not None:  # arriving in its lane: off its centre, moving towards it
-                arriving = (np.abs(y - centre) > arrival_offset) & (vy * (centre - y) > 0.0)
+                arriving = (np.abs(off) > arrival_offset) & (vy * off < 0.0)
                 changing = changing | arriving
         merging = np.flatnonzero(changing & (target >= 0) & (target < self.lanes_count))
         if merging.size == 0:

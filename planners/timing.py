@@ -203,11 +203,10 @@ class CandidateTiming:
     def _one(self, family: CandidateSet, j: int) -> CandidateSet:
         """Candidate ``j`` of ``family`` alone, built once per replan (its arc-length table and
         coefficients are then computed once for all its samplings)."""
-        key = (id(family), int(j))
-        entry = self._single.get(key)
-        if entry is None or entry[0] is not family:  # the family is held, so its id is not reused meanwhile
-            entry = self._single[key] = (family, family.subset([j]))
-        return entry[1]
+        key = (id(family), int(j))  # the entry holds the family, so no other object gets its id meanwhile
+        if key not in self._single:
+            self._single[key] = (family, family.subset([j]))
+        return self._single[key][1]
 
     def collision_traffic(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The traffic the velocity obstacle and the plan check predict (:meth:`planners.scene.Scene.collision_traffic`
