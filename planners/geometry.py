@@ -35,9 +35,9 @@ LANE_WIDTH = float(StraightLane.DEFAULT_WIDTH)
 """[m] lane width; lane ``i`` is centred at ``y = LANE_WIDTH * i``."""
 
 
-def ellipse_semi_axes(position_sigma: float, k_sigma: float) -> np.ndarray:
+def ellipse_semi_axes(position_sigma: float | np.ndarray, k_sigma: float) -> np.ndarray:
     """Semi-axes [m] of the ellipse enclosing the 10 m x 4 m Minkowski sum of two vehicles, inflated by
-    ``k_sigma`` position sigmas (III-D)."""
+    ``k_sigma`` position sigmas (III-D): ``position_sigma`` [m] one std for both axes or (2,) per axis (x, y)."""
     base = np.array([VEHICLE_LENGTH, VEHICLE_WIDTH]) * math.sqrt(2.0)
     return base + k_sigma * position_sigma
 

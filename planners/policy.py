@@ -52,7 +52,7 @@ from planners.behaviour import (
 from planners.config import PlannerConfig, RulesConfig
 from planners.fallback import braking_conflict, follow_speed, gap_follow_speed, slow_down_profile, stop_action
 from planners.geometry import LANE_WIDTH, VEHICLE_LENGTH, ellipse_semi_axes, single_observation
-from planners.perception import LateralFilter
+from planners.perception import LateralFilter, position_estimate_std
 from planners.primitives import OVERTAKE, CandidateSet, bicycle_course_curvature, prompt_lane_keeping
 from planners.rules import (
     drop_back_speed,
@@ -129,8 +129,14 @@ class PaperPlanner:
             max_lateral=LANE_WIDTH * (self.lanes_count + 1),
         )
         self.dt = 1.0 / float(env_config["policy_frequency"])
-        self.position_sigma = float(env_config["noise_position_std"])
-        self.semi_axes = ellipse_semi_axes(self.position_sigma, self.config.vo.k_sigma)
+        self.position_sigma = float(env_config["noise_position_std"])  # [m] of one observation
+        # [m] std of the traffic positions the planner uses (x, y): the observation's, or the tracks' estimates'
+        # (perception.filtered_positions); the collision geometry is inflated by k_sigma x it
+        estimate_sigma = position_estimate_std(self.config.perception, self.dt, self.position_sigma,
+                                               float(env_config["noise_velocity_std"]))
+        self.footprint_sigma = float(np.max(estimate_sigma))  # isotropic: the oriented footprints' inflation
+        self.semi_axes = ellipse_semi_axes(estimate_sigma, self.config.vo.k_sigma)
+        self._observed_semi_axes = ellipse_semi_axes(self.position_sigma, self.config.vo.k_sigma)  # no tracks
         self.tracker_config = replace(
             self.config.tracker,
             control_period=self.dt,
@@ -151,7 +157,7 @@ class PaperPlanner:
         moves results at ~1e-9, enough to flip a decision late in an episode, so an episode's
         actions must not depend on the episodes the planner drove before (tested).
         """
-        self.timing = CandidateTiming(self.config, self.semi_axes, self.position_sigma, self.dt)
+        self.timing = self._timing()
         perception = self.config.perception
         self.lateral_filter = LateralFilter(perception, self.dt) if perception.lateral_filter else None
         self.broker.reset()
@@ -239,8 +245,14 @@ class PaperPlanner:
         )
         return np.asarray(action, dtype=np.float64)
 
+    def _timing(self) -> CandidateTiming:
+        return CandidateTiming(self.config, self.semi_axes, self.position_sigma, self.dt, self.footprint_sigma)
+
     def _scene(self, d: DecodedObservation, obs: np.ndarray, lateral: np.ndarray | None = None) -> Scene:
-        return Scene.from_observation(d, self.lanes_count, self.layout.paper_features(obs), lateral)
+        estimated = None
+        if lateral is not None and self.config.perception.filtered_positions:
+            estimated = self.lateral_filter.position
+        return Scene.from_observation(d, self.lanes_count, self.layout.paper_features(obs), lateral, estimated)
 
     def _dead_reckon(self, d: DecodedObservation) -> float:
         """Advance the ego x of the plan frame with the env's Euler step of the last action; returns it [m]."""
@@ -469,7 +481,7 @@ class PaperPlanner:
                 follow = math.inf if leader is None else gap_follow_speed(
                     float(scene.position[leader, 0]) - VEHICLE_LENGTH, float(scene.velocity[leader, 0]), cfg)
                 escape, _ = self._brake_towards(scene, y_escape, there, min(follow, v0))
-                if not math.isfinite(braking_conflict(escape, scene, self.position_sigma, cfg)):
+                if not math.isfinite(braking_conflict(escape, scene, self.footprint_sigma, cfg)):
                     return escape, False
         return traj, emergency
 
@@ -484,7 +496,7 @@ class PaperPlanner:
         if cfg.rules.follower_speed:
             v_end = max(v_end, follower_speed(scene, lanes, leader, cfg))
         path = prompt_lane_keeping(self.start, y_target, cfg.primitives).derivatives(self.timing.u_out, 0)[0][0]
-        return slow_down_profile(path, scene, leader, v0, a0, v_end, self.semi_axes, self.position_sigma, cfg,
+        return slow_down_profile(path, scene, leader, v0, a0, v_end, self.semi_axes, self.footprint_sigma, cfg,
                                  -self.tracker_config.acceleration_bounds[0])
 
     # ------------------------------------------------------------------ inspection
@@ -496,15 +508,10 @@ class PaperPlanner:
         obs, _ = single_observation(observation, self.layout.size, type(self).__name__)
         scene = self._scene(self.layout.decode(obs), obs)
         assessment = self._assess(scene)
-        ctx = self._context(
-            scene,
-            assessment,
-            assessment.ego_lane,
-            False,
-            CandidateTiming(self.config, self.semi_axes, self.position_sigma, self.dt),
-            time_scale_unneeded=True,
-        )
-        return evaluate_situation(ctx)
+        # one observation, no tracks: the observed positions, with the observation's noise for the geometry
+        timing = CandidateTiming(self.config, self._observed_semi_axes, self.position_sigma, self.dt)
+        ctx = self._context(scene, assessment, assessment.ego_lane, False, timing, time_scale_unneeded=True)
+        return evaluate_situation(replace(ctx, semi_axes=self._observed_semi_axes))
 
 
 class HeuristicPerturbationPlanner(PaperPlanner):

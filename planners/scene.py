@@ -36,14 +36,19 @@ class Scene:
 
     @classmethod
     def from_observation(cls, d: DecodedObservation, lanes_count: int, paper_features: np.ndarray,
-                         lateral: np.ndarray | None = None) -> Scene:
+                         lateral: np.ndarray | None = None, estimated_position: np.ndarray | None = None) -> Scene:
         """The Scene of a decoded observation on a road of ``lanes_count`` lanes (``lateral``: the
-        vehicles' filtered lateral state, :meth:`planners.perception.LateralFilter.update`)."""
+        vehicles' filtered lateral state, :meth:`planners.perception.LateralFilter.update`;
+        ``estimated_position``: (n, 2) the tracks' relative x and road y, used instead of the
+        observed positions, :attr:`planners.perception.LateralFilter.position`)."""
         present = d.present
         position = d.rel_position[present] + np.array([0.0, d.ego_lateral])
         velocity = np.stack([d.velocity[present], np.zeros(int(present.sum()))], axis=1)
-        if lateral is not None and np.shape(lateral) != position.shape:
-            raise ValueError(f"lateral must have shape {position.shape}, got {np.shape(lateral)}")
+        for name, value in (("lateral", lateral), ("estimated_position", estimated_position)):
+            if value is not None and np.shape(value) != position.shape:
+                raise ValueError(f"{name} must have shape {position.shape}, got {np.shape(value)}")
+        if estimated_position is not None:
+            position = np.array(estimated_position, dtype=float)
         return cls(position, velocity, d.ego_speed, d.ego_lateral, d.ego_heading, int(lanes_count), d,
                    np.asarray(paper_features), lateral)
 

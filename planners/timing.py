@@ -46,9 +46,12 @@ class CandidateTiming:
     """Time-scales and verifies single candidates (stages 4-5); counts the SCP solves."""
 
     def __init__(self, config: PlannerConfig, semi_axes: np.ndarray, position_sigma: float = 0.0,
-                 dt: float | None = None) -> None:
+                 dt: float | None = None, footprint_sigma: float | None = None) -> None:
         self.config = config
-        self.position_sigma = float(position_sigma)  # [m] perception noise of the traffic positions
+        self.position_sigma = float(position_sigma)  # [m] perception noise of the observed traffic positions
+        # [m] std of the positions the plan check uses (the oriented footprints' inflation, k_sigma x it):
+        # the observation's, or the tracks' estimates' (perception.filtered_positions)
+        self.footprint_sigma = self.position_sigma if footprint_sigma is None else float(footprint_sigma)
         ext = config.extensions
         noise = lateral_prediction_std(config.perception, config.tracker.control_period if dt is None else dt,
                                        self.position_sigma, ext.merge_lookahead)
@@ -225,6 +228,6 @@ class CandidateTiming:
         position, velocity, _ = self.collision_traffic(scene)
         if ext.verification == "oriented":
             horizon = math.inf if whole else ext.plan_check_horizon
-            return not oriented_trajectory_collides(traj, position, velocity, self.position_sigma,
+            return not oriented_trajectory_collides(traj, position, velocity, self.footprint_sigma,
                                                     self.config.vo.k_sigma, horizon)
         return not trajectory_collides(traj, position, velocity, self.check_axes, ext.plan_check_horizon)

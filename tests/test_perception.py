@@ -11,12 +11,14 @@ import overtake_env  # noqa: F401
 from overtake_env.features import DecodedObservation
 from planners import PaperPlanner
 from planners.config import PlannerConfig
+from planners.geometry import ellipse_semi_axes
 from planners.perception import (
     LateralFilter,
     PerceptionConfig,
     alpha_beta_noise_gains,
     lateral_prediction_std,
     merge_threshold,
+    position_estimate_std,
 )
 from planners.scene import Scene
 from planners.timing import CandidateTiming
@@ -198,3 +200,93 @@ def test_perception_config_rejects_bad_values():
         PlannerConfig.from_dict({"extensions": {"merge_noise_sigmas": 0.0}})
     with pytest.raises(ValueError, match="lateral must have shape"):
         Scene.from_observation(_obs([[10.0, 0.0]], [8.0]), 3, np.zeros(5), lateral=np.zeros((2, 2)))
+
+
+def _filtered_position_errors(sigma, sigma_v, steps, rng, acceleration=0.0):
+    """Errors (steps', 2) of LateralFilter.position (filtered_positions) on one car 20-120 m ahead in
+    lane 1, closing on the ego at 15 m/s (or braking and accelerating at +-``acceleration`` in turns,
+    moved by the Euler step of the simulator: position with the old speed, then the speed), observed
+    with white noise ``sigma`` on x and y and ``sigma_v`` on its speed; 30 steps after each (re)start
+    of the track are dropped."""
+    f = LateralFilter(PerceptionConfig(filtered_positions=True), DT)
+    x_true, speed, ego_speed, errors, age = 120.0, 10.0, 15.0, [], 0
+    for k in range(steps):
+        accel = acceleration * (1.0 if (k // 20) % 2 else -1.0)
+        x_true += (speed - ego_speed) * DT
+        speed += accel * DT
+        if x_true < 20.0:
+            x_true, age = 120.0, 0
+            f.reset()
+        observed = [[x_true + sigma * rng.normal(), 4.0 + sigma * rng.normal()]]
+        f.update(_obs(observed, [speed + sigma_v * rng.normal()]), ego_speed * DT)
+        age += 1
+        if age > 30:
+            errors.append(f.position[0] - [x_true, 4.0])
+    return np.array(errors)
+
+
+def test_filtered_positions_match_their_closed_form_noise_and_follow_a_closing_car():
+    """perception.filtered_positions: the tracks' x (alpha filter on the prediction from the last
+    observed speed) and y (alpha-beta) against position_estimate_std, by simulation with white noise
+    on the observed positions (sigma) and speed (sigma_v): position noise dominating, speed noise
+    dominating; unbiased on a car closing in, also while it brakes and accelerates."""
+    cfg, rng = PerceptionConfig(filtered_positions=True), np.random.default_rng(3)
+    for sigma, sigma_v in ((0.3, 0.1), (0.05, 2.0)):
+        errors = _filtered_position_errors(sigma, sigma_v, 8000, rng)
+        np.testing.assert_allclose(np.std(errors, axis=0), position_estimate_std(cfg, DT, sigma, sigma_v), rtol=0.06)
+    expected = position_estimate_std(cfg, DT, 0.3, 0.1)
+    assert expected[0] < 0.5 * 0.3 and expected[1] < 0.7 * 0.3  # both axes well below one observation's noise
+    # the prediction uses the speed the simulator moved the car with (the last observation's): no bias
+    errors = _filtered_position_errors(0.3, 0.1, 8000, rng, acceleration=3.0)
+    assert np.all(np.abs(np.mean(errors, axis=0)) < 0.02)
+    np.testing.assert_allclose(np.std(errors, axis=0), expected, rtol=0.06)
+    # without the option: the observed positions and the observation's noise on both axes
+    plain = LateralFilter(PerceptionConfig(), DT)
+    plain.update(_obs([[20.0, 4.0]], [10.0]), 1.0)
+    plain.update(_obs([[20.5, 4.0]], [10.0]), 1.0)
+    np.testing.assert_allclose(plain.position, [[20.5, 4.0]])
+    np.testing.assert_array_equal(position_estimate_std(PerceptionConfig(), DT, 0.3, 0.1), [0.3, 0.3])
+
+
+def test_the_planner_inflates_its_collision_geometry_by_the_std_of_the_positions_it_uses():
+    env = gym.make("overtake-v0", config={"noise_position_std": 0.3})
+    default = PaperPlanner(env)
+    filtered = PaperPlanner(env, config=PlannerConfig.from_dict({"perception": {"filtered_positions": True}}))
+    k = default.config.vo.k_sigma
+    np.testing.assert_allclose(default.semi_axes, ellipse_semi_axes(0.3, k))
+    sigma_v = env.unwrapped.config["noise_velocity_std"]
+    estimate = position_estimate_std(filtered.config.perception, filtered.dt, 0.3, sigma_v)
+    np.testing.assert_allclose(filtered.semi_axes, ellipse_semi_axes(estimate, k))
+    assert np.all(filtered.semi_axes < default.semi_axes)
+    assert filtered.footprint_sigma == pytest.approx(max(estimate)) and default.footprint_sigma == 0.3
+    assert filtered.timing.footprint_sigma == filtered.footprint_sigma and default.timing.footprint_sigma == 0.3
+    # in closed loop the replans plan on the tracks' estimates
+    obs, _ = env.reset(seed=0)
+    filtered.reset()
+    for _ in range(3):
+        filtered.predict(obs)
+        obs, *_ = env.step(filtered.last_action)
+    filtered.predict(obs)  # a replan (every 3rd step)
+    assert filtered.last_info["replanned"]
+    np.testing.assert_array_equal(filtered.last_search[0].scene.position, filtered.lateral_filter.position)
+    # the Scene takes the tracks' estimates when given, of the observation's shape
+    obs, _ = env.reset(seed=0)
+    d = filtered.layout.decode(obs)
+    estimated = np.column_stack([np.arange(int(d.present.sum()), dtype=float), np.zeros(int(d.present.sum()))])
+    scene = Scene.from_observation(d, 3, filtered.layout.paper_features(obs), estimated_position=estimated)
+    np.testing.assert_array_equal(scene.position, estimated)
+    with pytest.raises(ValueError, match="estimated_position"):
+        Scene.from_observation(d, 3, filtered.layout.paper_features(obs), estimated_position=np.zeros((1, 3)))
+    env.close()
+
+
+def test_filtered_positions_config_is_checked():
+    with pytest.raises(ValueError, match="filtered_positions needs lateral_filter"):
+        PerceptionConfig(lateral_filter=False, filtered_positions=True)
+    with pytest.raises(TypeError, match="filtered_positions"):
+        PerceptionConfig(filtered_positions=1)
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="longitudinal_alpha"):
+            PerceptionConfig(longitudinal_alpha=bad)
+    with pytest.raises(ValueError, match="velocity_sigma"):
+        position_estimate_std(PerceptionConfig(filtered_positions=True), DT, 0.3, -1.0)
