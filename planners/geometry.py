@@ -38,8 +38,11 @@ LANE_WIDTH = float(StraightLane.DEFAULT_WIDTH)
 def ellipse_semi_axes(position_sigma: float | np.ndarray, k_sigma: float) -> np.ndarray:
     """Semi-axes [m] of the ellipse enclosing the 10 m x 4 m Minkowski sum of two vehicles, inflated by
     ``k_sigma`` position sigmas (III-D): ``position_sigma`` [m] one std for both axes or (2,) per axis (x, y)."""
+    sigma = np.asarray(position_sigma, dtype=float)
+    if sigma.shape not in ((), (2,)) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0.0):
+        raise ValueError(f"position_sigma must be a finite std >= 0 [m] or two of them (x, y), got {position_sigma!r}")
     base = np.array([VEHICLE_LENGTH, VEHICLE_WIDTH]) * math.sqrt(2.0)
-    return base + k_sigma * position_sigma
+    return base + k_sigma * sigma
 
 
 def inside_ellipse(dx: np.ndarray, dy: np.ndarray, semi_axes: np.ndarray) -> np.ndarray:

@@ -290,3 +290,6 @@ def test_filtered_positions_config_is_checked():
             PerceptionConfig(longitudinal_alpha=bad)
     with pytest.raises(ValueError, match="velocity_sigma"):
         position_estimate_std(PerceptionConfig(filtered_positions=True), DT, 0.3, -1.0)
+    for bad in (np.ones(3), -0.1, [0.1, float("nan")]):
+        with pytest.raises(ValueError, match="position_sigma"):
+            ellipse_semi_axes(bad, 2.0)
