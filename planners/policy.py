@@ -157,7 +157,7 @@ class PaperPlanner:
         moves results at ~1e-9, enough to flip a decision late in an episode, so an episode's
         actions must not depend on the episodes the planner drove before (tested).
         """
-        self.timing = self._timing()
+        self.timing = CandidateTiming(self.config, self.semi_axes, self.position_sigma, self.dt, self.footprint_sigma)
         perception = self.config.perception
         self.lateral_filter = LateralFilter(perception, self.dt) if perception.lateral_filter else None
         self.broker.reset()
@@ -245,9 +245,6 @@ class PaperPlanner:
         )
         return np.asarray(action, dtype=np.float64)
 
-    def _timing(self) -> CandidateTiming:
-        return CandidateTiming(self.config, self.semi_axes, self.position_sigma, self.dt, self.footprint_sigma)
-
     def _scene(self, d: DecodedObservation, obs: np.ndarray, lateral: np.ndarray | None = None) -> Scene:
         estimated = None
         if lateral is not None and self.config.perception.filtered_positions:
@@ -304,6 +301,7 @@ class PaperPlanner:
         time_scale_unneeded: bool = False,
         start: EgoState | None = None,
         start_jerk: float | None = None,
+        semi_axes: np.ndarray | None = None,
     ) -> SearchContext:
         return SearchContext(
             scene=scene,
@@ -311,7 +309,7 @@ class PaperPlanner:
             ego=self._ego_state(scene) if start is None else start,
             start_jerk=start_jerk,
             config=self.config,
-            semi_axes=self.semi_axes,
+            semi_axes=self.semi_axes if semi_axes is None else semi_axes,
             home_lane=home_lane,
             timing=timing,
             selector=self.selector,
@@ -510,8 +508,9 @@ class PaperPlanner:
         assessment = self._assess(scene)
         # one observation, no tracks: the observed positions, with the observation's noise for the geometry
         timing = CandidateTiming(self.config, self._observed_semi_axes, self.position_sigma, self.dt)
-        ctx = self._context(scene, assessment, assessment.ego_lane, False, timing, time_scale_unneeded=True)
-        return evaluate_situation(replace(ctx, semi_axes=self._observed_semi_axes))
+        ctx = self._context(scene, assessment, assessment.ego_lane, False, timing, time_scale_unneeded=True,
+                            semi_axes=self._observed_semi_axes)
+        return evaluate_situation(ctx)
 
 
 class HeuristicPerturbationPlanner(PaperPlanner):
