@@ -72,6 +72,7 @@ STAGES: tuple[tuple[str, str], ...] = (
     ("screening", "planners.screening:candidate_scales"),
     ("time_scaling_sampling", "planners.timing:CandidateTiming.profile"),
     ("time_scaling", "planners.time_scaling:TimeScaler.solve"),
+    ("time_scaling", "planners.time_scaling:TimeScaler.start_infeasibility"),
     ("time_scaling_qp", "osqp:OSQP.solve"),
     ("time_scaling_qp_update", "osqp:OSQP.update"),
     ("time_scaling_qp_setup", "osqp:OSQP.setup"),
@@ -83,7 +84,7 @@ STAGES: tuple[tuple[str, str], ...] = (
 )
 """(stage, ``module:function``, ``module:Class.method`` or ``module:*`` for its ``__all__`` functions).
 Time is exclusive: a nested timed call counts for its own stage only, so ``time_scaling`` is the
-SCP's own work around its QPs (``time_scaling_qp``: OSQP's ADMM solves; ``time_scaling_qp_update``:
+SCP's own work around its QPs and the start checks at u0 before a solve (``time_scaling_qp``: OSQP's ADMM solves; ``time_scaling_qp_update``:
 new QP data, a KKT refactorisation when the matrices change; ``time_scaling_qp_setup``: building
 the solver, at an episode's reset) and ``time_scaling_sampling`` the rest of one candidate's timing
 (path sampling, the timed trajectory) around its SCP solve and verification. What no wrapper
@@ -251,6 +252,12 @@ class _Recorder:
     candidate: Any = None
     qp_iterations: list[int] = field(default_factory=list)  # OSQP's ADMM iterations of each QP
     qp_status: list[str] = field(default_factory=list)
+    start_checks: list[bool] = field(default_factory=list)  # per start check before a solve: whether it stopped it
+
+    def on_start_check(self, args: tuple, kwargs: dict, result: Any, cpu_s: float) -> None:
+        self.start_checks.append(bool(result))
+        if result:  # no solve follows: the candidate's timing ends here
+            self.candidate = None
 
     def on_qp(self, args: tuple, kwargs: dict, result: Any, cpu_s: float) -> None:
         info = getattr(result, "info", None)
@@ -654,7 +661,8 @@ def _episode_pair(env_id: str, seeds: Sequence[int], max_steps: int | None, reco
         kept += int(paper.last_info.get("kept_plans", 0))
         for k in ("cpu", "wall", "replanned"):
             clean[k].extend(ep[k])
-        hooks = {"planners.time_scaling:TimeScaler.solve": recorder.on_solve, "osqp:OSQP.solve": recorder.on_qp}
+        hooks = {"planners.time_scaling:TimeScaler.solve": recorder.on_solve, "osqp:OSQP.solve": recorder.on_qp,
+                 "planners.time_scaling:TimeScaler.start_infeasibility": recorder.on_start_check}
         with instrumented(clock, hooks) as missing, _recording(recorder):
             clock.take()
             inst = _play(env, paper, seed, max_steps, after_step=clock.take)
@@ -803,7 +811,8 @@ def _median(values: Sequence[float]) -> float:
 def _in_loop_solves(recorder: _Recorder) -> dict[str, Any]:
     """CPU time of the planner's SCP solves as they ran in the instrumented pass, overall and by
     status (``start_infeasible`` solves stop before any QP), the QPs per solve and OSQP's ADMM
-    iterations per QP with its statuses."""
+    iterations per QP with its statuses; and the planner's start checks at u0
+    (``TimeScaler.start_infeasibility``), which stop a start-infeasible candidate before its solve."""
     problems = recorder.problems
     admm = np.array(recorder.qp_iterations, dtype=float)
     statuses = sorted({p.status for p in problems})
@@ -822,7 +831,8 @@ def _in_loop_solves(recorder: _Recorder) -> dict[str, Any]:
             "admm_iterations": {"qps": int(admm.size),
                                 **{k: float(f(admm)) if admm.size else math.nan for k, f in
                                    (("median", np.median), ("p90", lambda a: np.percentile(a, 90)), ("max", np.max))}},
-            "qp_status": {s: recorder.qp_status.count(s) for s in sorted(set(recorder.qp_status))}}
+            "qp_status": {s: recorder.qp_status.count(s) for s in sorted(set(recorder.qp_status))},
+            "start_checks": len(recorder.start_checks), "start_stopped": sum(recorder.start_checks)}
 
 
 # --------------------------------------------------------------------------- report
@@ -878,7 +888,9 @@ def format_report(result: dict[str, Any]) -> str:
                f"(TimeScalingResult.capped): {loop['capped']}; with a start jerk: {loop['with_start_jerk']}; with an "
                f"initial speed guess: {loop.get('with_guess', 0)}, warm started from it: {loop.get('warm_started', 0)} "
                f"(QPs per solve median warm {_fmt(loop.get('qps_per_solve_median_warm', math.nan), 0)}, others "
-               f"{_fmt(loop.get('qps_per_solve_median_cold', math.nan), 0)})")
+               f"{_fmt(loop.get('qps_per_solve_median_cold', math.nan), 0)}); start checks at u0 before them "
+               f"(TimeScaler.start_infeasibility): {loop.get('start_checks', 0)}, of which stopped before any "
+               f"path sampling or solve (start_infeasible): {loop.get('start_stopped', 0)}")
     admm = loop["admm_iterations"]
     out.append(f"OSQP: {admm['qps']} QPs, ADMM iterations per QP median {_fmt(admm['median'], 0)}, p90 "
                f"{_fmt(admm['p90'], 0)}, max {_fmt(admm['max'], 0)}; statuses {loop['qp_status']}")

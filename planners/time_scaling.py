@@ -353,6 +353,33 @@ def _project_start_acceleration(a0: float, q0: float, s0: float, ds0: float, p0:
     return a0 if lo > hi else float(min(max(a0, lo), hi))
 
 
+def _start_state(s0: float, ds0: float, p0: np.ndarray, qd0: np.ndarray, v0: float, a0: float, j0: float | None,
+                 limits: TimeScalingLimits, config: TimeScalingConfig) -> tuple[float, float, float, float | None, str]:
+    """Eq. (13) at u0 and the start checks: ``(Q(0), a0, Q'(0), j0, reason)`` with ``a0`` and ``j0`` as imposed
+    (projected with ``project_start_state``) and ``reason`` the violation of eqs. (14)/(15) or of the jerk
+    bound at u0 that makes a solve ``start_infeasible`` ("" if none). ``s0, ds0``: ``|X'|`` and its
+    derivative at u0; ``p0, qd0``: (3,) ``(x'', y'', theta'')`` and ``(x', y', theta')`` there."""
+    lim = np.array([limits.ax_max, limits.ay_max, limits.alpha_max])
+    tol = config.feasibility_tolerance
+    q0 = math.log(v0 / s0)
+    if config.project_start_state:
+        a0 = _project_start_acceleration(a0, q0, s0, ds0, p0, qd0, lim, tol)
+    dq0 = (a0 * math.exp(-2.0 * q0) - ds0) / s0
+    jmax = limits.jerk_max
+    if jmax is not None and j0 is not None and config.project_start_state:
+        j0 = float(np.clip(j0, -jmax, jmax))
+    start_g = math.exp(2.0 * q0) * (p0 + qd0 * dq0) / lim
+    reason = ""
+    if np.max(np.abs(start_g)) > 1.0 + tol:
+        names = ("ax", "ay", "alpha")
+        worst = int(np.argmax(np.abs(start_g)))
+        reason = (f"start state (v0={v0:.3f} m/s, a0={a0:.3f} m/s^2) violates eq. (14)/(15) at u0: "
+                  f"|{names[worst]}| = {abs(start_g[worst]) * lim[worst]:.3f} > {lim[worst]:.3f}")
+    elif jmax is not None and j0 is not None and abs(j0) > jmax * (1.0 + tol):
+        reason = f"start jerk {j0:.3f} m/s^3 exceeds jerk_max {jmax:.3f} m/s^3 at u0"
+    return q0, a0, dq0, j0, reason
+
+
 def heading_derivatives(dX: np.ndarray, ddX: np.ndarray, dddX: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """theta = atan2(y', x') (eq. 10) and its u-derivatives theta', theta'' used by eq. (15); each (k,)."""
     s2 = dX[..., 0] ** 2 + dX[..., 1] ** 2
@@ -1011,6 +1038,32 @@ class TimeScaler:
         with np.errstate(over="ignore", invalid="ignore"):
             return self._solve_checked(arr, v0, a0, v_target, limits, j0, guess)
 
+    def start_infeasibility(self, start: Sequence[np.ndarray] | np.ndarray, *, v0: float, a0: float,
+                            limits: TimeScalingLimits | None = None, start_jerk: float | None = None) -> str:
+        """Why no plan on a path can start from ``(v0, a0, start_jerk)``: the reason :meth:`solve` returns with
+        status ``start_infeasible`` (eq. (14)/(15) or the jerk bound violated at u0 by eq. (13)'s start
+        conditions, after the projection of ``project_start_state``), or "" if the start state is feasible.
+
+        ``start``: the path's derivatives ``[X, X', X'', X''']`` at u0 only, each (1, 2) (or one (4, 1, 2)
+        array), e.g. ``path_derivatives(..., scaler.u_grid[:1], 3)``. The test needs no other point of the
+        path, so a caller can skip sampling the rest (and the solve) for a start state that cannot begin it;
+        its values are :meth:`solve`'s at the first grid point. Inputs are validated as in :meth:`solve`.
+        """
+        limits = self.limits if limits is None else limits
+        if not isinstance(limits, TimeScalingLimits):
+            raise TypeError(f"limits must be a TimeScalingLimits, got {type(limits).__name__}")
+        v0 = _check_scalar("v0", v0, positive=True)
+        a0 = _check_scalar("a0", a0)
+        j0 = None if start_jerk is None else _check_scalar("start_jerk", start_jerk)
+        arr = _check_path(start, 1, "start")
+        dX, ddX, dddX = arr[1], arr[2], arr[3]
+        s, ds = speed_derivatives(dX, ddX)
+        _, dth, ddth = heading_derivatives(dX, ddX, dddX)
+        p0 = np.stack([ddX[:, 0], ddX[:, 1], ddth])[:, 0]
+        qd0 = np.stack([dX[:, 0], dX[:, 1], dth])[:, 0]
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _start_state(s[0], ds[0], p0, qd0, v0, a0, j0, limits, self.config)[4]
+
     def _solve_checked(self, arr: np.ndarray, v0: float, a0: float, v_target: float,  # noqa: C901
                        limits: TimeScalingLimits, j0: float | None = None,
                        guess: tuple[np.ndarray, np.ndarray] | None = None) -> TimeScalingResult:
@@ -1032,12 +1085,9 @@ class TimeScaler:
             "s_over_vt": s / v_target,
             "log_cap": np.log(speed_bound / s),
         }
-        q0 = math.log(v0 / s[0])
-        if cfg.project_start_state:
-            a0 = _project_start_acceleration(a0, q0, s[0], ds[0], geo["p"][:, 0], geo["qd"][:, 0], lim,
-                                             cfg.feasibility_tolerance)
-        # eq. (13): Q(0) and Q'(0) from (v0, a0); optional Q'(1) for a(u_f) = 0.
-        dq0 = (a0 * math.exp(-2.0 * q0) - ds[0]) / s[0]
+        # eq. (13): Q(0) and Q'(0) from (v0, a0) (a0 and j0 as imposed); optional Q'(1) for a(u_f) = 0.
+        q0, a0, dq0, j0, start_reason = _start_state(s[0], ds[0], geo["p"][:, 0], geo["qd"][:, 0], v0, a0, j0,
+                                                     limits, cfg)
         dqf = -ds[-1] / s[-1]
         bc = np.array([dq0, dqf])[: 2 if cfg.terminal_acceleration_zero else 1]
         geo["q0"] = q0
@@ -1047,8 +1097,6 @@ class TimeScaler:
             geo["dds"] = speed_second_derivative(dX, ddX, dddX)
         if jmax is not None:
             geo["inv_jmax"] = 1.0 / jmax
-            if j0 is not None and cfg.project_start_state:
-                j0 = float(np.clip(j0, -jmax, jmax))
         if j0 is not None:
             # extension of eq. (13): jerk(u0) = j0 fixes Q''(0) (path_jerk solved for Q'').
             dq20 = (j0 * math.exp(-3.0 * q0) - 2.0 * s[0] * dq0**2 - 3.0 * ds[0] * dq0 - geo["dds"][0]) / s[0]
@@ -1058,17 +1106,8 @@ class TimeScaler:
         # Constant-speed v0 profile, the least-squares best fit under eq. (13) (exact at u0).
         w = qp.fit_y @ (math.log(v0) - np.log(s) - q0) + qp.fit_e @ bc
 
-        start_g = math.exp(2.0 * q0) * (geo["p"][:, 0] + geo["qd"][:, 0] * dq0) / lim
-        if np.max(np.abs(start_g)) > 1.0 + cfg.feasibility_tolerance:
-            names = ("ax", "ay", "alpha")
-            worst = int(np.argmax(np.abs(start_g)))
-            reason = (f"start state (v0={v0:.3f} m/s, a0={a0:.3f} m/s^2) violates eq. (14)/(15) at u0: "
-                      f"|{names[worst]}| = {abs(start_g[worst]) * lim[worst]:.3f} > {lim[worst]:.3f}")
-            return self._result(qp, w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", reason,
-                                converged=False)
-        if jmax is not None and j0 is not None and abs(j0) > jmax * (1.0 + cfg.feasibility_tolerance):
-            reason = f"start jerk {j0:.3f} m/s^3 exceeds jerk_max {jmax:.3f} m/s^3 at u0"
-            return self._result(qp, w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", reason,
+        if start_reason:
+            return self._result(qp, w, geo, lim, v_target, speed_bound, limits, 0, "start_infeasible", start_reason,
                                 converged=False)
 
         if guess is None:

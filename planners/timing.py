@@ -132,8 +132,11 @@ class CandidateTiming:
             self.budget_exhausted += int(not self._exhausted)
             self._exhausted = True
             return None
+        self.solves += 1  # a solve stopped by its start check (status start_infeasible) counts as one
+        start_path = self.path_derivatives(family, j, self.scaler.u_grid[:1], 3)
+        if self.scaler.start_infeasibility(start_path, v0=v0, a0=a0, start_jerk=start_jerk):
+            return None  # the solve's own check at u0, without sampling the path or the guess
         path = self.path_derivatives(family, j, self.scaler.u_grid, 3)
-        self.solves += 1
         budget = None if self.admm_left is None else min(self.admm_left, self.scaler.config.admm_budget)
         result = self.scaler.solve(path, v0=v0, a0=a0, v_target=v_target, start_jerk=start_jerk, admm_budget=budget,
                                     initial_speed=self._initial_speed(family, j, v0, a0, v_target))

@@ -488,3 +488,39 @@ def test_a_poor_speed_guess_is_ignored_and_a_malformed_one_raises(scaler: TimeSc
             scaler.solve(rest, **kwargs, initial_speed=bad)
     assert speed_guess(traj_a, traj_a.t[-1] + 0.1) is None
     assert speed_guess(traj_a, traj_a.t[-1]) is None  # nothing left of the plan
+
+
+@pytest.mark.parametrize("project", [False, True])
+def test_start_infeasibility_at_u0_alone_agrees_with_the_solve(project: bool) -> None:
+    """The u0-only check is the solve's own start check: on random paths and start states (braking
+    and accelerating beyond the bounds, start jerks beyond jerk_max, with and without the jerk bound
+    and the projection) it names a reason exactly when the solve stops ``start_infeasible``, the same one."""
+    rng = np.random.default_rng(11)
+    sc = TimeScaler(TimeScalingConfig(project_start_state=project), LIMITS)
+    stopped = 0
+    for _ in range(60):
+        px, py = random_path(rng)
+        path = derivs(px, py, sc.u_grid)
+        v0, a0 = rng.uniform(3.0, 20.0), rng.uniform(-4.0, 4.0)
+        j0 = None if rng.random() < 0.3 else rng.uniform(-8.0, 8.0)
+        limits = limits_with(20.0, None if rng.random() < 0.3 else JERK_MAX)
+        reason = sc.start_infeasibility([a[:1] for a in path], v0=v0, a0=a0, start_jerk=j0, limits=limits)
+        res = sc.solve(path, v0=v0, a0=a0, v_target=15.0, start_jerk=j0, limits=limits)
+        assert (res.status == "start_infeasible") == bool(reason), (res.status, reason)
+        if reason:
+            assert reason == res.reason
+            stopped += 1
+    if not project:  # the projection makes almost every start state feasible
+        assert 5 <= stopped <= 55  # both kinds of start states were drawn
+
+
+def test_start_infeasibility_rejects_bad_input(scaler: TimeScaler) -> None:
+    px, py = lane_change(50.0, 3.5)
+    start = [a[:1] for a in derivs(px, py, scaler.u_grid)]
+    with pytest.raises(ValueError, match="start must have shape"):
+        scaler.start_infeasibility([a[:2] for a in derivs(px, py, scaler.u_grid)], v0=10.0, a0=0.0)
+    with pytest.raises(ValueError, match="v0"):
+        scaler.start_infeasibility(start, v0=0.0, a0=0.0)
+    with pytest.raises(TypeError, match="limits"):
+        scaler.start_infeasibility(start, v0=10.0, a0=0.0, limits={"ax_max": 1.0})
+    assert scaler.start_infeasibility(start, v0=10.0, a0=0.0) == ""
