@@ -8,6 +8,7 @@ Subcommands::
                                [--split {tuning,test}] [--train-seeds 0,1,2] [--workers W]
                                [--backend {local,ray}] [--out DIR] [--fresh]
                                [--reference results/leaderboard.csv] [--update-reference]
+                               [--env-config JSON] [--planner-config JSON]
         every available policy x every env id x N evaluation seeds of the split (an RL policy: x
         every training seed's checkpoint present, pooled into one row) -> OUT/leaderboard.csv
         (per episode, the resumable cache), OUT/leaderboard.md (score ranking, mean and 95 % CI
@@ -15,7 +16,9 @@ Subcommands::
         new runs/leaderboard/<UTC timestamp>/ (untracked) unless --out names one (resumed). Then
         every row is compared with the committed reference (non-timing columns); the exit status
         is 0 iff it reproduced. --update-reference (default suite only) also writes the
-        reference's folder (results/): the only way the command writes there.
+        reference's folder (results/): the only way the command writes there. --planner-config
+        replaces PlannerConfig defaults of the planner policies only (an ablation or a tuning run
+        beside the unchanged baselines; its rows get their own config_hash).
     overtake-bench ci [--policies a,b] [--thresholds benchmarks/ci_thresholds.json]
                       [--min-success X] [--max-collision Y] [--episodes N] [--envs x,y]
         a small fixed suite; exit status 1 if a policy's success rate is below its minimum or its
@@ -92,14 +95,22 @@ def _rate(text: str) -> float:
     return value
 
 
-def _env_config(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"--env-config must be a JSON object: {exc}") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError("--env-config must be a JSON object")
-    return value
+def _json_object(option: str) -> Callable[[str], dict]:
+    """An argparse type: the JSON object given to ``option``."""
+    def parse(text: str) -> dict:
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise argparse.ArgumentTypeError(f"{option} must be a JSON object: {exc}") from None
+        if not isinstance(value, dict):
+            raise argparse.ArgumentTypeError(f"{option} must be a JSON object")
+        return value
+
+    return parse
+
+
+_env_config = _json_object("--env-config")
+_planner_config = _json_object("--planner-config")
 
 
 def _one_line(text: Any) -> str:
@@ -138,6 +149,19 @@ def _check_env_config(parser: argparse.ArgumentParser, policies: Sequence[str], 
                 gym.make(env_id, config=config).close()
             except (ValueError, TypeError) as exc:
                 _usage_error(parser, f"--env-config on {env_id}: {exc}")
+
+
+def _check_planner_config(parser: argparse.ArgumentParser, policies: Sequence[str], planner_config: dict) -> None:
+    """A usage error unless ``planner_config`` is a valid PlannerConfig override and a planner policy runs."""
+    from benchmarks.policies import check_planner_config, takes_planner_config
+
+    if not any(takes_planner_config(p) for p in policies):
+        _usage_error(parser, f"--planner-config applies to the planner policies (paper, paper-only, heuristic); "
+                             f"none of {', '.join(policies)} is one")
+    try:
+        check_planner_config(planner_config)
+    except (TypeError, ValueError) as exc:
+        _usage_error(parser, f"--planner-config: {exc}")
 
 
 def _check_seeds(parser: argparse.ArgumentParser, episodes: int, seed: int) -> None:
@@ -208,6 +232,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="reference per-episode CSV to compare with (default: the committed results/leaderboard.csv)")
     lb.add_argument("--update-reference", action="store_true",
                     help="also write csv, md and png into the reference's folder (the default suite only)")
+    lb.add_argument("--planner-config", type=_planner_config, default=None,
+                    help="JSON PlannerConfig fields replacing the defaults of the planner policies (paper, "
+                         "paper-only, heuristic), e.g. '{\"vo\": {\"k_sigma\": 2.5}}'; the other policies run "
+                         "as they are (an ablation beside them in one run)"),
     ci = sub.add_parser("ci", help="small fixed suite; non-zero exit if thresholds are violated")
     _add_suite_arguments(ci, None, None, None)
     ci.add_argument("--thresholds", type=Path, default=DEFAULT_THRESHOLDS,
@@ -241,7 +269,8 @@ def _cmd_list() -> int:
 def _non_default_suite(args: argparse.Namespace) -> list[str]:
     """The options of a leaderboard command that change the default suite."""
     changed = [name for name, value in (("--policies", args.policies), ("--envs", args.envs),
-                                        ("--train-seeds", args.train_seeds), ("--env-config", args.env_config))
+                                        ("--train-seeds", args.train_seeds), ("--env-config", args.env_config),
+                                        ("--planner-config", getattr(args, "planner_config", None)))
                if value is not None]
     if args.episodes != DEFAULT_EPISODES:
         changed.append("--episodes")
@@ -297,12 +326,14 @@ def _cmd_leaderboard(args: argparse.Namespace, argv: Sequence[str], parser: argp
                      f"drop {', '.join(_non_default_suite(args))}")
     _check_seeds(parser, args.episodes, args.seed)
     _check_env_config(parser, policies, envs, args.env_config)
+    if args.planner_config is not None:
+        _check_planner_config(parser, policies, args.planner_config)
     out: Path = args.out if args.out is not None else _run_dir()
     csv_path = out / "leaderboard.csv"
     print(f"[overtake-bench] leaderboard run -> {out}/", file=sys.stderr)
     result = run_suite(policies, envs, args.episodes, args.seed, args.env_config, csv_path, args.backend,
                        args.workers, progress=not args.no_progress, fresh=args.fresh, train_seeds=args.train_seeds,
-                       split=args.split)
+                       split=args.split, planner_config=args.planner_config)
     if not result.rows:
         print("[overtake-bench] no policy could run; nothing written", file=sys.stderr)
         return 1

@@ -84,8 +84,9 @@ STAGES: tuple[tuple[str, str], ...] = (
 )
 """(stage, ``module:function``, ``module:Class.method`` or ``module:*`` for its ``__all__`` functions).
 Time is exclusive: a nested timed call counts for its own stage only, so ``time_scaling`` is the
-SCP's own work around its QPs and the start checks at u0 before a solve (``time_scaling_qp``: OSQP's ADMM solves; ``time_scaling_qp_update``:
-new QP data, a KKT refactorisation when the matrices change; ``time_scaling_qp_setup``: building
+SCP's own work around its QPs and the start checks at u0 before a solve (``time_scaling_qp``:
+OSQP's ADMM solves; ``time_scaling_qp_update``: new QP data, a KKT refactorisation when the
+matrices change; ``time_scaling_qp_setup``: building
 the solver, at an episode's reset) and ``time_scaling_sampling`` the rest of one candidate's timing
 (path sampling, the timed trajectory) around its SCP solve and verification. What no wrapper
 covers (decoding, the search's glue, the rest of ``predict``) is ``other``."""

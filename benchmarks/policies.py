@@ -75,6 +75,7 @@ __all__ = [
     "PolicyUnavailable",
     "SB3Policy",
     "ZERO_SHOT_SOURCES",
+    "check_planner_config",
     "check_train_seed",
     "checkpoint_env_id",
     "distribution_versions",
@@ -92,6 +93,7 @@ __all__ = [
     "policy_env_config",
     "policy_train_seeds",
     "register_policy",
+    "takes_planner_config",
     "train_command",
     "train_steps",
     "zero_shot_source",
@@ -191,19 +193,45 @@ def policy_env_config(name: str, env_config: dict | None = None) -> dict:
     return config
 
 
-def make_policy(name: str, env_id: str, env_config: dict | None = None, train_seed: int | None = None) -> Any:
+def make_policy(name: str, env_id: str, env_config: dict | None = None, train_seed: int | None = None,
+                planner_config: dict | None = None) -> Any:
     """Build policy ``name`` for ``env_id`` (``PolicyUnavailable`` if it cannot be built here).
 
     ``train_seed`` picks the agent of one training seed (policies registered with ``train_seeds``
     only; None: the lowest seed present); ``ValueError`` for a policy that is not trained.
+    ``planner_config``: a nested dict of :class:`planners.config.PlannerConfig` fields that replace
+    the defaults of a ``planner`` policy (``PlannerConfig.from_dict``, e.g. ``{"vo": {"k_sigma": 2.5}}``);
+    ``ValueError`` for a policy of another kind (:func:`takes_planner_config`).
     """
     spec = get_policy_spec(name)
     config = policy_env_config(name, env_config)
+    kwargs: dict[str, Any] = {}
+    if planner_config is not None:
+        if not takes_planner_config(name):
+            raise ValueError(f"policy {name!r} is a {spec.kind} policy; planner_config applies to the planner "
+                             f"policies only ({', '.join(n for n in _REGISTRY if takes_planner_config(n))})")
+        kwargs["planner_config"] = check_planner_config(planner_config)
     if train_seed is None:
-        return spec.factory(env_id, config)
+        return spec.factory(env_id, config, **kwargs)
     if spec.train_seeds is None:
         raise ValueError(f"policy {name!r} has no training seeds; train_seed must be None, got {train_seed!r}")
-    return spec.factory(env_id, config, train_seed=check_train_seed(train_seed))
+    return spec.factory(env_id, config, train_seed=check_train_seed(train_seed), **kwargs)
+
+
+def takes_planner_config(name: str) -> bool:
+    """Whether policy ``name`` is built from a :class:`planners.config.PlannerConfig` (its kind is ``planner``)."""
+    return get_policy_spec(name).kind == "planner"
+
+
+def check_planner_config(planner_config: Any) -> dict:
+    """``planner_config`` if :meth:`planners.config.PlannerConfig.from_dict` accepts it (``TypeError`` /
+    ``ValueError`` naming the bad field otherwise)."""
+    from planners.config import PlannerConfig
+
+    if not isinstance(planner_config, dict):
+        raise TypeError(f"planner_config must be a dict, got {type(planner_config).__name__}")
+    PlannerConfig.from_dict(planner_config)
+    return planner_config
 
 
 def policy_train_seeds(name: str, env_id: str) -> list[int] | None:
@@ -316,10 +344,14 @@ def _planner_availability(cls_name: str) -> Callable[[str], str | None]:
     return check
 
 
-def _planner_factory(cls_name: str, **kwargs: Any) -> Callable[[str, dict], Any]:
-    def factory(env_id: str, env_config: dict) -> Any:
+def _planner_factory(cls_name: str, **kwargs: Any) -> Callable[..., Any]:
+    def factory(env_id: str, env_config: dict, planner_config: dict | None = None) -> Any:
         cls = _import_planner(cls_name)
-        return cls(_config_env(env_id, env_config), **kwargs)
+        if planner_config is None:
+            return cls(_config_env(env_id, env_config), **kwargs)
+        from planners.config import PlannerConfig
+
+        return cls(_config_env(env_id, env_config), config=PlannerConfig.from_dict(planner_config), **kwargs)
 
     return factory
 

@@ -55,6 +55,7 @@ import numpy as np
 from benchmarks.backends import BACKENDS, local_backend, ray_backend, ray_init_kwargs
 from benchmarks.metrics import COMFORT_BOUNDS, episode_metrics
 from benchmarks.policies import (
+    check_planner_config,
     check_train_seed,
     get_policy_spec,
     list_policies,
@@ -63,6 +64,7 @@ from benchmarks.policies import (
     policy_code_hash,
     policy_env_config,
     policy_train_seeds,
+    takes_planner_config,
 )
 from benchmarks.results_io import (
     KEY_FIELDS,
@@ -145,9 +147,14 @@ def split_of_seed(seed: int) -> str | None:
     return next((name for name, base in SPLITS.items() if base <= seed < base + SPLIT_SIZE), None)
 
 
-def config_hash(env_config: dict | None) -> str:
-    """12-hex-digit SHA-1 of the canonical JSON of an effective env config ({} for defaults)."""
-    text = json.dumps(env_config or {}, sort_keys=True, separators=(",", ":"), default=str)
+def config_hash(env_config: dict | None, planner_config: dict | None = None) -> str:
+    """12-hex-digit SHA-1 of the canonical JSON of an effective env config ({} for defaults), and of a
+    planner policy's ``planner_config`` override if one is given (None: the env config's hash alone,
+    so rows without an override keep their hash)."""
+    payload: Any = env_config or {}
+    if planner_config is not None:
+        payload = {"env_config": payload, "planner_config": planner_config}
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
@@ -165,24 +172,29 @@ def row_key(row: dict[str, Any]) -> EpisodeKey:
 @dataclass(frozen=True)
 class EpisodeTask:
     """One episode to run: policy name, env id, seed, the user's env config (before the policy's
-    action config is merged in) and, for a trained policy, the training seed of its checkpoint."""
+    action config is merged in), for a trained policy the training seed of its checkpoint and, for
+    a planner policy, a :class:`planners.config.PlannerConfig` override (``planner_config``, nested
+    dict; part of the cache key through :func:`config_hash`)."""
 
     policy: str
     env_id: str
     seed: int
     env_config: dict | None = None
     train_seed: int | None = None
+    planner_config: dict | None = None
 
     def __post_init__(self) -> None:
         if self.train_seed is not None:
             check_train_seed(self.train_seed)
+        if self.planner_config is not None and not takes_planner_config(self.policy):
+            raise ValueError(f"policy {self.policy!r} is not a planner policy; planner_config must be None")
 
     def effective_config(self) -> dict:
         return policy_env_config(self.policy, self.env_config)
 
     def key(self) -> EpisodeKey:
         return (self.policy, self.env_id, int(self.seed), None if self.train_seed is None else int(self.train_seed),
-                config_hash(self.effective_config()))
+                config_hash(self.effective_config(), self.planner_config))
 
     def group(self) -> tuple[str, str, int | None, str]:
         """What one env + policy instance serves: the key without the evaluation seed."""
@@ -269,14 +281,16 @@ def _row(task: EpisodeTask, metrics: dict[str, Any], code_hash: str) -> dict[str
 
 
 def _make_task_policy(task: EpisodeTask) -> Any:
-    return make_policy(task.policy, task.env_id, task.env_config, train_seed=task.train_seed)
+    return make_policy(task.policy, task.env_id, task.env_config, train_seed=task.train_seed,
+                       planner_config=task.planner_config)
 
 
 def run_episode(policy_name: str, env_id: str, seed: int, env_config: dict | None = None,
-                train_seed: int | None = None) -> dict[str, Any]:
+                train_seed: int | None = None, planner_config: dict | None = None) -> dict[str, Any]:
     """Run one evaluation episode of a registered policy (``train_seed``: which checkpoint of a
-    trained policy, None for the lowest) and return its row (see module docstring)."""
-    task = EpisodeTask(policy_name, env_id, int(seed), env_config, train_seed)
+    trained policy, None for the lowest; ``planner_config``: a planner policy's config override)
+    and return its row (see module docstring)."""
+    task = EpisodeTask(policy_name, env_id, int(seed), env_config, train_seed, planner_config)
     config = task.effective_config()
     env = _make_env(env_id, config)
     try:
@@ -412,7 +426,7 @@ def suite_train_seeds(policy: str, env_id: str, train_seeds: Sequence[int] | Non
 
 
 def _suite_tasks(policies: Sequence[str], env_ids: Sequence[str], seeds: Sequence[int], env_config: dict | None,
-                 wanted: list[int] | None, log: Callable[[str], None]
+                 wanted: list[int] | None, log: Callable[[str], None], planner_config: dict | None = None
                  ) -> tuple[list[EpisodeTask], dict[tuple[str, str], str]]:
     """The episodes of a suite and the (policy, env) pairs skipped with the reason (logged)."""
     skipped: dict[tuple[str, str], str] = {}
@@ -432,7 +446,8 @@ def _suite_tasks(policies: Sequence[str], env_ids: Sequence[str], seeds: Sequenc
             if wanted is not None and len(chosen) < len(wanted):
                 log(f"[overtake-bench] {name} on {env_id}: training seeds "
                     f"{[t for t in wanted if t not in chosen]} not present; running {chosen}")
-            tasks.extend(EpisodeTask(name, env_id, s, env_config, t) for t in chosen for s in seeds)
+            override = planner_config if takes_planner_config(name) else None
+            tasks.extend(EpisodeTask(name, env_id, s, env_config, t, override) for t in chosen for s in seeds)
         if missing:
             log(f"[overtake-bench] skipping {name} on {', '.join(missing)}: {skipped[(name, missing[0])]}"
                 + (" (and likewise for the others)" if len(missing) > 1 else ""))
@@ -443,7 +458,7 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
               env_config: dict | None = None, csv_path: str | Path | None = None, backend: str = "local",
               workers: int = 1, progress: bool = True, fresh: bool = False,
               log: Callable[[str], None] = print, train_seeds: Sequence[int] | None = None,
-              split: str = DEFAULT_SPLIT) -> SuiteResult:
+              split: str = DEFAULT_SPLIT, planner_config: dict | None = None) -> SuiteResult:
     """Run ``policies`` x ``env_ids`` x training seeds x evaluation seeds of ``split``, resuming from
     ``csv_path``.
 
@@ -455,9 +470,17 @@ def run_suite(policies: Sequence[str], env_ids: Sequence[str], episodes: int, se
     :meth:`EpisodeTask.code_hash` or they lack a column (then recomputed); rows of other suites in
     the same CSV are kept, except rows of a trained policy without a training seed (a CSV from before the
     ``train_seed`` column: which checkpoint they came from is unknown), which are dropped.
+
+    ``planner_config`` (a nested dict of :class:`planners.config.PlannerConfig` fields, validated
+    here) replaces the defaults of the planner policies (``paper``, ``paper-only``, ``heuristic``;
+    an ablation or a tuning run); the other policies run as they are, so their cached rows stay
+    valid, and the planner rows get their own :func:`config_hash`.
     """
     seeds = evaluation_seeds(episodes, seed, split)
-    tasks, skipped = _suite_tasks(policies, env_ids, seeds, env_config, _check_train_seeds(train_seeds), log)
+    if planner_config is not None:
+        check_planner_config(planner_config)
+    tasks, skipped = _suite_tasks(policies, env_ids, seeds, env_config, _check_train_seeds(train_seeds), log,
+                                  planner_config)
     existing = [] if csv_path is None else read_rows(csv_path)
     known = set(list_policies())
     legacy = [r for r in existing if r["train_seed"] is None and r["policy"] in known

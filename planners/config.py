@@ -254,6 +254,9 @@ class PlannerConfig:
             current = getattr(default, key)
             if is_dataclass(current) and isinstance(value, Mapping):
                 value = dataclass_from_dict(type(current), {**_fields_of(current), **value})
+            elif is_dataclass(current) and not isinstance(value, type(current)):
+                raise TypeError(f"PlannerConfig.{key} must be a dict of {type(current).__name__} fields or a "
+                                f"{type(current).__name__}, got {type(value).__name__}")
             values[key] = value
         return replace(default, **values)
 

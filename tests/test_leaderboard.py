@@ -217,6 +217,51 @@ def test_resume_skips_finished_episodes(tmp_path: Path, monkeypatch: pytest.Monk
     assert len(calls) == 8 and len(R.read_rows(path)) == 7
 
 
+def test_planner_config_override_is_its_own_cache_key_and_reaches_the_planner(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    played = []
+    real_play = R._play
+
+    def recording(env, policy, seed):  # noqa: ANN001
+        played.append((type(policy).__name__, getattr(getattr(policy, "config", None), "vo", None)))
+        return real_play(env, policy, seed)
+
+    monkeypatch.setattr(R, "_play", recording)
+    path = tmp_path / "lb.csv"
+    quiet = {"csv_path": path, "progress": False, "log": lambda m: None, "split": "tuning"}
+    plain = R.run_suite(["paper", "constant-speed"], ["overtake-v0"], 1, **quiet)
+    tuned = R.run_suite(["paper", "constant-speed"], ["overtake-v0"], 1, planner_config={"vo": {"k_sigma": 2.5}},
+                        **quiet)
+    # Only the planner ran again, with the override; the baseline's row came from the cache.
+    assert tuned.computed == 1 and tuned.cached == 1
+    assert played[-1][0] == "PaperPlanner" and played[-1][1].k_sigma == 2.5 and played[0][1].k_sigma != 2.5
+    keys = {r["policy"]: (R.row_key(a), R.row_key(r)) for a, r in zip(plain.rows, tuned.rows, strict=True)}
+    assert keys["constant-speed"][0] == keys["constant-speed"][1]
+    assert keys["paper"][0] != keys["paper"][1] and len(R.read_rows(path)) == 3
+    # Without an override a row keeps the env config's hash (the committed reference stays valid).
+    env_config = P.policy_env_config("paper")
+    assert R.config_hash(env_config, None) == R.config_hash(env_config) != R.config_hash(env_config, {})
+
+
+def test_planner_config_errors_name_the_policy_or_the_field() -> None:
+    with pytest.raises(ValueError, match="planner policies only"):
+        P.make_policy("frenet", "overtake-v0", planner_config={"vo": {"k_sigma": 2.5}})
+    with pytest.raises(ValueError, match="k_sigmaa"):
+        P.check_planner_config({"vo": {"k_sigmaa": 2.5}})
+    with pytest.raises(TypeError, match="planner_config must be a dict"):
+        P.check_planner_config([("vo", {})])
+    with pytest.raises(ValueError, match="not a planner policy"):
+        R.EpisodeTask("frenet", "overtake-v0", 10_000, planner_config={})
+    with pytest.raises(ValueError, match="unknown PlannerConfig key"):
+        R.run_suite(["paper"], ["overtake-v0"], 1, planner_config={"voo": {}}, progress=False, log=lambda m: None)
+    for argv, message in ((["--policies", "frenet", "--planner-config", "{}"], "applies to the planner policies"),
+                          (["--policies", "paper", "--planner-config", '{"vo": 3}'], "--planner-config"),
+                          (["--policies", "paper", "--planner-config", "[1]"], "must be a JSON object")):
+        with pytest.raises(SystemExit) as exc:
+            main(["leaderboard", "--envs", "overtake-v0", "--episodes", "1", *argv])
+        assert exc.value.code == 2, message
+
+
 def test_interrupted_suite_keeps_every_finished_episode(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     calls = []
     real_play = R._play

@@ -194,6 +194,9 @@ def test_perception_config_rejects_bad_values():
         PerceptionConfig(alpha=1.5)
     with pytest.raises(ValueError, match="unknown PerceptionConfig"):
         PlannerConfig.from_dict({"perception": {"gain": 0.3}})
+    with pytest.raises(TypeError, match="PlannerConfig.perception must be a dict of PerceptionConfig"):
+        PlannerConfig.from_dict({"perception": True})
+    assert PlannerConfig.from_dict({"perception": PerceptionConfig(alpha=0.4)}).perception.alpha == 0.4
     with pytest.raises(ValueError, match="merge_lookahead"):
         PlannerConfig.from_dict({"extensions": {"merge_lookahead": -1.0}})
     with pytest.raises(ValueError, match="merge_noise_sigmas"):
