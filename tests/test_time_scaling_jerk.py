@@ -305,6 +305,10 @@ def test_u_at_inverts_time_at(scaler: TimeScaler) -> None:
 # 1.2e-3 (log speed, i.e. 0.12 % in speed). The tolerances below are those with a margin.
 REFERENCE_T_RTOL = 1e-3
 REFERENCE_Q_ATOL = 5e-3
+# A problem the SCP does not solve (start-infeasible, infeasible) returns its start point, which is the
+# same arithmetic as at bd2b403: equal up to the last bits of NumPy's CPU-dispatched SIMD math (AVX-512
+# and AVX2 kernels differ there; 1.8e-15 measured on an AVX2 machine against the AVX-512 recording).
+UNSOLVED_ATOL = 1e-12
 
 
 def reference_problems():
@@ -320,7 +324,7 @@ def reference_problems():
 def test_defaults_reproduce_the_committed_solver(project: bool) -> None:
     """Same status and feasibility as the committed solver on every fixture problem; where it
     converged, the traversal time within REFERENCE_T_RTOL and Q(u) within REFERENCE_Q_ATOL (see
-    above; a start-infeasible problem is not solved, so it matches exactly). ``project_start_state``
+    above; a problem it does not solve matches to UNSOLVED_ATOL, the last bits of another CPU). ``project_start_state``
     changes only the start-infeasible problems."""
     scalers = {tz: TimeScaler(TimeScalingConfig(terminal_acceleration_zero=tz, project_start_state=project), LIMITS)
                for tz in (False, True)}
@@ -338,10 +342,11 @@ def test_defaults_reproduce_the_committed_solver(project: bool) -> None:
             continue
         # Q itself, not its control points: the degree-31 Bernstein basis amplifies 1e-16 to 1e-12.
         u = np.linspace(0.0, 1.0, 101)
-        atol = REFERENCE_Q_ATOL if res.success else 0.0
+        atol = REFERENCE_Q_ATOL if res.success else UNSOLVED_ATOL
         np.testing.assert_allclose(res.q(u), bezier_derivative_matrix(res.degree, u) @ ref["control_points"][i],
                                    rtol=0, atol=atol)
-        assert res.traversal_time == pytest.approx(ref["traversal_time"][i], rel=REFERENCE_T_RTOL if res.success else 0)
+        rel = REFERENCE_T_RTOL if res.success else UNSOLVED_ATOL
+        assert res.traversal_time == pytest.approx(ref["traversal_time"][i], rel=rel)
         compared += res.success
     assert compared >= 5
     # Of the two start-infeasible problems, a0 = 3.5 > ax_max is projected (to 3.0); the other
