@@ -130,6 +130,8 @@ class ExtensionConfig:
     arrival_offset: float | None = None  # [m] with the lateral filter, a vehicle this far off the centre of the lane
     # it is in and moving towards it is also predicted at that centre (a lane change ending there, which the
     # merge offset no longer flags once the vehicle is in the lane); None: off (opt-in, docs/planner.md)
+    arrival_min_speed: float = 2.0  # [m/s] ... and moving towards it faster than this: still ending its change
+    # (highway-env's lateral control closes on the centre at about offset / 0.6 s), not settling there or noise
     merge_noise_sigmas: float | None = 4.0  # the offset is at least this many std of that lateral prediction at
     # the env's perception noise (planners.perception.merge_threshold): noise alone then rarely makes a phantom
     # merger (at sigma 0.3 m: 1.53 m); None: merge_offset as given
@@ -171,6 +173,7 @@ class ExtensionConfig:
             (
                 ("pass_margin", 0.0, 100.0),
                 ("merge_lookahead", 0.0, 5.0),
+                ("arrival_min_speed", 0.0, 20.0),
                 ("min_lane_change_fraction", 0.05, 1.0),
                 ("min_passing_speed_gain", 0.0, 40.0),
                 ("running_passing_speed_gain", 0.0, 40.0),

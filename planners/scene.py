@@ -101,8 +101,8 @@ class Scene:
         """(n,) the vehicles alongside the ego (centres within ``L + margin`` along x) in ``lane``."""
         return self.in_lane(LANE_WIDTH * lane) & (np.abs(self.position[:, 0]) < VEHICLE_LENGTH + margin)
 
-    def collision_traffic(self, merge_offset: float | None, lookahead: float = 0.0, arrival_offset: float | None = None
-                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def collision_traffic(self, merge_offset: float | None, lookahead: float = 0.0, arrival_offset: float | None = None,
+                          arrival_speed: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The traffic the collision checks predict: positions (m, 2), velocities (m, 2) and, per row, the
         index of the observed vehicle it comes from. With ``merge_offset`` [m] (``extensions.merge_offset``)
         every vehicle changing lanes is also predicted at the lane centre it is changing to, which the
@@ -112,10 +112,10 @@ class Scene:
         ahead at its lateral velocity (``extensions.merge_lookahead``), is more than the offset off
         the centre of its lane, predicted at the next lane centre in the direction it moves (its own
         lane's for a vehicle arriving in it); with ``arrival_offset`` [m] (``extensions.arrival_offset``)
-        also a vehicle more than that off the centre of the lane it is in and moving towards it, predicted
-        at that centre (the end of a lane change: past the lane line it is no longer off by the merge
-        offset, yet the prediction along the road would keep it where it is). None: the observed
-        vehicles only."""
+        also a vehicle more than that off the centre of the lane it is in and moving towards it faster than
+        ``arrival_speed`` [m/s] (``extensions.arrival_min_speed``), predicted at that centre (the end of a
+        lane change: past the lane line it is no longer off by the merge offset, yet the prediction along
+        the road would keep it where it is). None: the observed vehicles only."""
         n = len(self.position)
         index = np.arange(n)
         if merge_offset is None or n == 0:
@@ -132,7 +132,7 @@ class Scene:
             up = np.where(vy != 0.0, vy > 0.0, y > centre)  # a track without a lateral speed yet: the side it is off
             target = np.where(up, np.floor(y / LANE_WIDTH) + 1.0, np.ceil(y / LANE_WIDTH) - 1.0)
             if arrival_offset is not None:  # arriving in its lane: off its centre, moving towards it
-                arriving = (np.abs(off) > arrival_offset) & (vy * off < 0.0)
+                arriving = (np.abs(off) > arrival_offset) & (vy * off < 0.0) & (np.abs(vy) > arrival_speed)
                 changing = changing | arriving
         merging = np.flatnonzero(changing & (target >= 0) & (target < self.lanes_count))
         if merging.size == 0:

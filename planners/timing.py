@@ -218,7 +218,8 @@ class CandidateTiming:
         """The traffic the velocity obstacle and the plan check predict (:meth:`planners.scene.Scene.collision_traffic`
         with the merge prediction's noise-aware threshold :attr:`merge_offset`)."""
         ext = self.config.extensions
-        return scene.collision_traffic(self.merge_offset, ext.merge_lookahead, ext.arrival_offset)
+        return scene.collision_traffic(self.merge_offset, ext.merge_lookahead, ext.arrival_offset,
+                                       ext.arrival_min_speed)
 
     def verified(self, traj: TimedTrajectory, scene: Scene, whole: bool = True) -> bool:
         """Stage 5: the timed plan against the constant-velocity prediction of every observed vehicle

@@ -185,6 +185,25 @@ def test_arrival_offset_predicts_a_car_ending_its_lane_change_at_the_lane_centre
         PlannerConfig.from_dict({"extensions": {"arrival_offset": -0.1}})
 
 
+def test_arrival_min_speed_keeps_only_a_car_still_moving_across():
+    """With ``arrival_min_speed`` the arrival copy needs the car to close on its lane centre faster than
+    that: 1.2 m off at 2.5 m/s (still ending its change) is copied, at 0.5 m/s (settling, or noise) not."""
+    def copies(vy, min_speed):
+        scene = Scene(np.array([[6.0, 5.2]]), np.array([[6.0, 0.0]]), 14.0, 1.7, 0.0, 3,
+                      lateral=np.array([[5.2, vy]]))
+        return len(scene.collision_traffic(1.53, lookahead=0.3, arrival_offset=0.5, arrival_speed=min_speed)[0]) - 1
+
+    assert (copies(-2.5, 2.0), copies(-0.5, 2.0), copies(-0.5, 0.0)) == (1, 0, 1)
+    timing = CandidateTiming(PlannerConfig.from_dict({"extensions": {"arrival_offset": 0.5}}), np.ones(2))  # 2.0 m/s
+    slow = Scene(np.array([[6.0, 4.9]]), np.array([[6.0, 0.0]]), 14.0, 1.7, 0.0, 3, lateral=np.array([[4.9, -0.5]]))
+    assert len(timing.collision_traffic(slow)[0]) == 1  # the planner passes the settings on
+    ungated = PlannerConfig.from_dict({"extensions": {"arrival_offset": 0.5, "arrival_min_speed": 0.0}})
+    ungated = CandidateTiming(ungated, np.ones(2))
+    assert len(ungated.collision_traffic(slow)[0]) == 2
+    with pytest.raises(ValueError, match="arrival_min_speed"):
+        PlannerConfig.from_dict({"extensions": {"arrival_min_speed": -1.0}})
+
+
 def test_perception_config_rejects_bad_values():
     with pytest.raises(TypeError, match="lateral_filter"):
         PerceptionConfig(lateral_filter=1)
