@@ -15,7 +15,7 @@ from benchmarks.metrics import BOOL_METRICS, METRIC_FIELDS
 
 KEY_FIELDS = ("policy", "env_id", "seed", "train_seed", "config_hash")
 """The columns that identify an episode (the cache key)."""
-ROW_FIELDS = [*KEY_FIELDS, *METRIC_FIELDS, "wall_time_s", "cpu_time_s", "version", "code_hash"]
+ROW_FIELDS = [*KEY_FIELDS, *METRIC_FIELDS, "wall_time_s", "cpu_time_s", "version", "code_hash", "platform"]
 """Column order of the per-episode CSV."""
 TIMING_FIELDS = ("planning_time_median_s", "planning_time_p99_s", "wall_time_s", "cpu_time_s")
 """Wall-clock columns: the only ones that differ between two runs of the same episode."""
@@ -23,7 +23,10 @@ BOOL_FIELDS = BOOL_METRICS
 INT_FIELDS = ("seed", "steps")
 OPTIONAL_INT_FIELDS = ("train_seed",)
 """Integer columns that are empty (None) where they do not apply."""
-STR_FIELDS = ("policy", "env_id", "config_hash", "outcome", "version", "code_hash")
+OPTIONAL_FIELDS = (*OPTIONAL_INT_FIELDS, "platform")
+"""Columns a complete row may lack: ``train_seed`` where it does not apply, ``platform`` in rows of
+code that did not record it (their results are valid; only where they ran is unknown)."""
+STR_FIELDS = ("policy", "env_id", "config_hash", "outcome", "version", "code_hash", "platform")
 REQUIRED_FIELDS = (*(k for k in KEY_FIELDS if k != "train_seed"), "outcome", "success", "collision", "steps")
 """Columns every leaderboard CSV has had; any other column a CSV lacks (written by older code) is
 read as None, and such a row is recomputed on resume (see :func:`row_is_complete`)."""
@@ -73,7 +76,7 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
 
 def row_is_complete(row: dict[str, Any]) -> bool:
     """Whether a row has every column of :data:`ROW_FIELDS` (None only where a column may be empty)."""
-    return all(row.get(k) is not None for k in ROW_FIELDS if k not in OPTIONAL_INT_FIELDS)
+    return all(row.get(k) is not None for k in ROW_FIELDS if k not in OPTIONAL_FIELDS)
 
 
 def write_atomic(path: str | Path, write: Callable[[IO], None], binary: bool = False) -> Path:

@@ -116,6 +116,7 @@ __all__ = [
     "run_episodes",
     "run_suite",
     "run_task",
+    "runtime_platform",
     "split_of_seed",
     "suite_train_seeds",
     "write_atomic",
@@ -275,8 +276,26 @@ def _emergency_count(policy: Any) -> int | None:
     return None if value is None else int(value)
 
 
+@functools.cache
+def runtime_platform() -> str:
+    """Where an episode ran, as far as its floating point depends on it: the machine and the highest
+    SIMD level NumPy dispatches its kernels to on this CPU (e.g. ``x86_64 X86_V4`` with AVX-512,
+    ``x86_64 X86_V3`` with AVX2). NumPy picks its kernels of sin, cos, exp, ... at run time, and
+    they differ in the last bits between levels, so a closed-loop episode can differ in its last
+    bits, and then diverge, on another CPU (the ``platform`` column; docs/benchmark.md)."""
+    import platform
+
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # another NumPy layout: the machine alone
+        return platform.machine()
+    active = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
+    return f"{platform.machine()} {active[-1] if active else 'baseline'}"
+
+
 def _row(task: EpisodeTask, metrics: dict[str, Any], code_hash: str) -> dict[str, Any]:
-    row = {**dict(zip(KEY_FIELDS, task.key(), strict=True)), "version": _version(), "code_hash": code_hash, **metrics}
+    row = {**dict(zip(KEY_FIELDS, task.key(), strict=True)), "version": _version(), "code_hash": code_hash,
+           "platform": runtime_platform(), **metrics}
     return {k: row[k] for k in ROW_FIELDS}
 
 

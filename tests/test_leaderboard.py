@@ -44,7 +44,7 @@ def _synthetic_row(policy: str, env_id: str, seed: int, success: bool, collision
                success=success, collision=collision, offroad=False, comfortable=success,
                score=0.9 if success else 0.0,
                time_to_complete_s=t if success else math.nan, min_ttc_s=math.inf if success else 0.0,
-               steps=10, version="0", code_hash="x")
+               steps=10, version="0", code_hash="x", platform="x86_64 test")
     return row
 
 
@@ -892,3 +892,23 @@ def test_cli_env_config_errors_are_one_line_usage_errors_before_any_episode(
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("overtake-bench: error: --env-config") and named in err[0], err
+
+
+def test_a_difference_on_another_platform_is_explained_with_the_outcomes_it_keeps() -> None:
+    import platform
+
+    reference = [_synthetic_row("a", "e", s, True, False, 5.0) for s in range(3)]
+    run = [dict(r) for r in reference]
+    run[0]["score"] = 0.8  # a continuous metric moved, the outcome kept
+    run[1].update(success=False, collision=True, outcome="collision")  # an outcome changed
+    for row in run:
+        row["platform"] = "x86_64 X86_V3"
+    comparison = L.compare_with_reference(run, reference)
+    assert not comparison.reproduced and len(comparison.differing) == 2
+    text = "\n".join(L.comparison_report(comparison, run, reference, "ref.csv"))
+    assert "ran on x86_64 X86_V3, their reference rows on x86_64 test" in text
+    assert "1 of the 2 differing rows keep the reference's outcome" in text
+    same = [dict(r, platform="x86_64 test") for r in run]  # the reference's own platform: no such line
+    assert "NumPy dispatches" not in "\n".join(L.comparison_report(L.compare_with_reference(same, reference), same,
+                                                                    reference, "ref.csv"))
+    assert R.runtime_platform().startswith(platform.machine())
