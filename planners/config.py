@@ -45,7 +45,7 @@ class RulesConfig:
     follower_speed: bool = True  # the SLOW-DOWN fallback does not brake below a car close behind
     fallback_lane: bool = True  # the fallback steers one lane towards home, holding beside a car alongside
     drop_back: bool = True  # an aborted pass drops back behind the vehicle it was passing before merging back
-    escape_lane: bool = False  # opt-in: a fallback that would brake beyond comfort brakes into a free adjacent lane
+    escape_lane: bool = True  # a fallback that would brake beyond comfort brakes into a free adjacent lane instead
     held_behind: bool = False  # opt-in: below cruise, a slower front vehicle is detected within the cruise-speed
     # following distance
 
@@ -78,7 +78,7 @@ class RulesConfig:
 
 RULE_PRESETS = {"paper": RulesConfig.paper, "all": RulesConfig}
 """Rule presets: ``paper`` = the paper's method alone, ``all`` = the default switches (every situation
-rule but the opt-in ``escape_lane``)."""
+rule but the opt-in ``held_behind``)."""
 
 VERIFICATION_MODES = ("ellipse", "oriented")
 """Plan checks of :attr:`ExtensionConfig.verification` (:mod:`planners.verification`)."""
@@ -127,9 +127,9 @@ class ExtensionConfig:
     # a lane change the prediction along the road does not show); None: off
     merge_lookahead: float = 0.3  # [s] with the lateral filter (PlannerConfig.perception), that offset is judged
     # this far ahead at the filtered lateral velocity
-    arrival_offset: float | None = None  # [m] with the lateral filter, a vehicle this far off the centre of the lane
+    arrival_offset: float | None = 0.5  # [m] with the lateral filter, a vehicle this far off the centre of the lane
     # it is in and moving towards it is also predicted at that centre (a lane change ending there, which the
-    # merge offset no longer flags once the vehicle is in the lane); None: off (opt-in, docs/planner.md)
+    # merge offset no longer flags once the vehicle is in the lane); None: off (docs/planner.md)
     arrival_min_speed: float = 2.0  # [m/s] ... and moving towards it faster than this: still ending its change
     # (highway-env's lateral control closes on the centre at about offset / 0.6 s), not settling there or noise
     merge_noise_sigmas: float | None = 4.0  # the offset is at least this many std of that lateral prediction at

@@ -9,7 +9,7 @@ import pytest
 import overtake_env  # noqa: F401
 from planners import HeuristicPerturbationPlanner, PaperPlanner, PlannerConfig
 from planners.behaviour import BrokerState
-from planners.config import ExtensionConfig
+from planners.config import ExtensionConfig, RulesConfig
 from planners.primitives import PrimitiveConfig
 from planners.time_scaling import TimeScalingLimits
 
@@ -123,12 +123,14 @@ def test_screening_again_at_the_admissible_speed_finds_the_pass_behind_a_blocker
     at 9.5 m/s): at cruise speed the best pass admits s = 0.74 (11.1 m/s); screened once more at
     that speed (the paper screens once; ``speed_passes=1``) it is still below ``overtake_min_scale``,
     so the first replan brakes in an emergency. Screening again at each pass's admissible speed
-    (``speed_passes=3``) admits the pass behind the blocker at 9.8 m/s: no emergency."""
+    (``speed_passes=3``) admits the pass behind the blocker at 9.8 m/s: no emergency. (Rule
+    ``escape_lane`` off: it would replace that emergency brake by a brake into the free lane.)"""
     env = gym.make("overtake-slowdown-v0")
     scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 14.76},
                 "vehicles": [{"lane": 1, "x": 80.9, "speed": 6.7}, {"lane": 0, "x": 78.5, "speed": 9.5}]}
-    once = PaperPlanner(env, config=PlannerConfig(extensions=ExtensionConfig(speed_passes=1)))
-    planner = PaperPlanner(env, config=PlannerConfig(extensions=ExtensionConfig(speed_passes=3)))
+    rules = RulesConfig(escape_lane=False)
+    once = PaperPlanner(env, config=PlannerConfig(extensions=ExtensionConfig(speed_passes=1), rules=rules))
+    planner = PaperPlanner(env, config=PlannerConfig(extensions=ExtensionConfig(speed_passes=3), rules=rules))
     for policy, first_kind in ((once, "fallback"), (planner, "overtake")):
         obs, _ = env.reset(seed=0, options={"scenario": scenario})
         policy.reset()
@@ -414,7 +416,7 @@ def test_a_fallback_that_would_brake_beyond_comfort_escapes_into_the_free_lane()
     """overtake-slowdown-v0 tuning seed 10007: a start 21 m behind a 6 m/s car with a 9 m/s car just
     ahead in the passing lane; the pass toward the passing lane is aborted part-way and the fallback
     back to the home lane needs an emergency brake (3 steps at the action bound). Rule escape_lane
-    brakes comfortably behind the 9 m/s car instead: no emergency step (the rule is opt-in). The
+    brakes comfortably behind the 9 m/s car instead: no emergency step (the rule is on by default). The
     situation arises with the paper's lane changes out of full length (``partial_lane_change`` off; with
     the default shorter ones this start needs no emergency brake) on the primitives' own u, screened
     once more at the admissible speed (``speed_passes=1``; with the default 3 the pass behind the 9 m/s
@@ -422,9 +424,9 @@ def test_a_fallback_that_would_brake_beyond_comfort_escapes_into_the_free_lane()
     env = gym.make("overtake-slowdown-v0")
     paper_geometry = PlannerConfig.from_dict(
         {"extensions": {"partial_lane_change": False, "arc_length_parameter": False, "speed_passes": 1}})
-    off = PaperPlanner(env, config=paper_geometry)
+    off = PaperPlanner(env, config=paper_geometry.with_rules({"escape_lane": False}))
     info_off, _, _ = _episode(env, off, seed=10007)
-    planner = PaperPlanner(env, config=paper_geometry.with_rules({"escape_lane": True}))
+    planner = PaperPlanner(env, config=paper_geometry)
     info, _, _ = _episode(env, planner, seed=10007)
     assert off.emergency_steps > 0 and planner.emergency_steps == 0
     assert info["is_success"] and not info["crashed"]

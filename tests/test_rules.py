@@ -351,8 +351,8 @@ def test_rule_switches_presets_and_nested_config():
     assert (
         RulesConfig.coerce("paper").active() == ()
         and set(RulesConfig.coerce("all").active()) == set(RulesConfig().active())
-        and len(RulesConfig().active()) == 8
-        and not RulesConfig().escape_lane  # opt-in (docs/planner.md)
+        and len(RulesConfig().active()) == 9
+        and RulesConfig().escape_lane and not RulesConfig().held_behind  # held_behind is opt-in (docs/planner.md)
     )
     assert RulesConfig.coerce({"hold_lane": False}).active() == tuple(
         n for n in RulesConfig().active() if n != "hold_lane"
