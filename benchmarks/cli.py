@@ -270,7 +270,7 @@ def _non_default_suite(args: argparse.Namespace) -> list[str]:
     """The options of a leaderboard command that change the default suite."""
     changed = [name for name, value in (("--policies", args.policies), ("--envs", args.envs),
                                         ("--train-seeds", args.train_seeds), ("--env-config", args.env_config),
-                                        ("--planner-config", getattr(args, "planner_config", None)))
+                                        ("--planner-config", args.planner_config))
                if value is not None]
     if args.episodes != DEFAULT_EPISODES:
         changed.append("--episodes")

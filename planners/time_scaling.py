@@ -353,6 +353,24 @@ def _project_start_acceleration(a0: float, q0: float, s0: float, ds0: float, p0:
     return a0 if lo > hi else float(min(max(a0, lo), hi))
 
 
+def _path_rows(arr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``|X'|`` and its u-derivative (each (k,)) and the (3, k) rows ``p = (x'', y'', theta'')``, ``qd = (x', y',
+    theta')`` of eqs. (14)/(15), of a checked path ``arr`` = [X, X', X'', X'''] (each (k, 2))."""
+    dX, ddX, dddX = arr[1], arr[2], arr[3]
+    s, ds = speed_derivatives(dX, ddX)
+    _, dth, ddth = heading_derivatives(dX, ddX, dddX)
+    return s, ds, np.stack([ddX[:, 0], ddX[:, 1], ddth]), np.stack([dX[:, 0], dX[:, 1], dth])
+
+
+def _check_start(limits: TimeScalingLimits, v0: object, a0: object,
+                 start_jerk: object) -> tuple[float, float, float | None]:
+    """The start state of :meth:`TimeScaler.solve` checked: v0 > 0, a0, the start jerk or None; and its limits."""
+    if not isinstance(limits, TimeScalingLimits):
+        raise TypeError(f"limits must be a TimeScalingLimits, got {type(limits).__name__}")
+    return (_check_scalar("v0", v0, positive=True), _check_scalar("a0", a0),
+            None if start_jerk is None else _check_scalar("start_jerk", start_jerk))
+
+
 def _start_state(s0: float, ds0: float, p0: np.ndarray, qd0: np.ndarray, v0: float, a0: float, j0: float | None,
                  limits: TimeScalingLimits, config: TimeScalingConfig) -> tuple[float, float, float, float | None, str]:
     """Eq. (13) at u0 and the start checks: ``(Q(0), a0, Q'(0), j0, reason)`` with ``a0`` and ``j0`` as imposed
@@ -1023,12 +1041,8 @@ class TimeScaler:
         non-finite values, ``arc`` not strictly increasing from >= 0, a speed <= 0).
         """
         limits = self.limits if limits is None else limits
-        if not isinstance(limits, TimeScalingLimits):
-            raise TypeError(f"limits must be a TimeScalingLimits, got {type(limits).__name__}")
-        v0 = _check_scalar("v0", v0, positive=True)
-        a0 = _check_scalar("a0", a0)
+        v0, a0, j0 = _check_start(limits, v0, a0, start_jerk)
         v_target = _check_scalar("v_target", v_target, positive=True)
-        j0 = None if start_jerk is None else _check_scalar("start_jerk", start_jerk)
         self._budget = (self.config.admm_budget if admm_budget is None
                         else _check_integer("solve", "admm_budget", admm_budget, 1, 10**7))
         arr = _check_path(path, self._k)
@@ -1050,19 +1064,10 @@ class TimeScaler:
         its values are :meth:`solve`'s at the first grid point. Inputs are validated as in :meth:`solve`.
         """
         limits = self.limits if limits is None else limits
-        if not isinstance(limits, TimeScalingLimits):
-            raise TypeError(f"limits must be a TimeScalingLimits, got {type(limits).__name__}")
-        v0 = _check_scalar("v0", v0, positive=True)
-        a0 = _check_scalar("a0", a0)
-        j0 = None if start_jerk is None else _check_scalar("start_jerk", start_jerk)
-        arr = _check_path(start, 1, "start")
-        dX, ddX, dddX = arr[1], arr[2], arr[3]
-        s, ds = speed_derivatives(dX, ddX)
-        _, dth, ddth = heading_derivatives(dX, ddX, dddX)
-        p0 = np.stack([ddX[:, 0], ddX[:, 1], ddth])[:, 0]
-        qd0 = np.stack([dX[:, 0], dX[:, 1], dth])[:, 0]
+        v0, a0, j0 = _check_start(limits, v0, a0, start_jerk)
+        s, ds, p, qd = _path_rows(_check_path(start, 1, "start"))
         with np.errstate(over="ignore", invalid="ignore"):
-            return _start_state(s[0], ds[0], p0, qd0, v0, a0, j0, limits, self.config)[4]
+            return _start_state(s[0], ds[0], p[:, 0], qd[:, 0], v0, a0, j0, limits, self.config)[4]
 
     def _solve_checked(self, arr: np.ndarray, v0: float, a0: float, v_target: float,  # noqa: C901
                        limits: TimeScalingLimits, j0: float | None = None,
@@ -1070,8 +1075,7 @@ class TimeScaler:
         """Body of :meth:`solve` after input validation (start conditions, start-state checks)."""
         cfg = self.config
         dX, ddX, dddX = arr[1], arr[2], arr[3]
-        s, ds = speed_derivatives(dX, ddX)
-        _, dth, ddth = heading_derivatives(dX, ddX, dddX)
+        s, ds, p, qd = _path_rows(arr)
         jmax = limits.jerk_max
         v_cap = min(v_target, limits.v_max)
         speed_bound = max(v_cap, v0)  # see module docstring: eq. (12) cannot hold at u0 if v0 > v_cap
@@ -1079,8 +1083,8 @@ class TimeScaler:
             speed_bound = max(speed_bound, v0 + max(a0, 0.0) ** 2 / (2.0 * jmax))
         lim = np.array([limits.ax_max, limits.ay_max, limits.alpha_max])
         geo = {
-            "p": np.stack([ddX[:, 0], ddX[:, 1], ddth]),
-            "qd": np.stack([dX[:, 0], dX[:, 1], dth]),
+            "p": p,
+            "qd": qd,
             "inv_lim": 1.0 / lim,
             "s_over_vt": s / v_target,
             "log_cap": np.log(speed_bound / s),
