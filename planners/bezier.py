@@ -37,7 +37,7 @@ def _check_int(value: object, name: str, minimum: int) -> int:
 
 def _check_tau(tau: np.ndarray | float) -> np.ndarray:
     tau = np.asarray(tau, dtype=np.float64)
-    if not np.all(np.isfinite(tau)):
+    if not np.isfinite(tau).all():
         raise ValueError("tau must be finite")
     if tau.size and (tau.min() < 0.0 or tau.max() > 1.0):
         raise ValueError(f"tau must lie in [0, 1], got values in [{tau.min()}, {tau.max()}]")
@@ -127,6 +127,6 @@ def _check_control_points(control_points: np.ndarray) -> np.ndarray:
         raise ValueError(
             f"control_points must have shape (..., n+1, d) with n+1 >= 1 and d >= 1, got {cp.shape}"
         )
-    if not np.all(np.isfinite(cp)):
+    if not np.isfinite(cp).all():
         raise ValueError("control_points must be finite")
     return cp

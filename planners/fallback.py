@@ -67,7 +67,7 @@ def speed_profile(v0: float, a0: float, acceleration: float, v_end: float, jerk:
         # the envelope one step ahead, so that a rides it instead of lagging a step behind
         ahead = max(sign * (v_end - v - a * dt), 0.0)
         aim = sign * min(acceleration, math.sqrt(2.0 * jerk * ahead))
-        j = float(np.clip(aim - a, -step, step)) / dt
+        j = min(max(aim - a, -step), step) / dt
         v_next = v + a * dt + 0.5 * j * dt**2
         if v_next <= 0.0:  # standstill within this step: stop there
             out.append((t + dt, s + max(v, 0.0) * dt / 2.0, 0.0, 0.0))

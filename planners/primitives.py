@@ -222,7 +222,7 @@ def class_of(index: int | np.ndarray, m: int) -> int | np.ndarray:
     idx = np.asarray(index)
     if not np.issubdtype(idx.dtype, np.integer):
         raise TypeError(f"index must be integer(s), got dtype {idx.dtype}")
-    if np.any(idx < 0):
+    if (idx < 0).any():
         raise ValueError("index must be >= 0")
     out = idx // m
     return int(out) if out.ndim == 0 else out
@@ -301,7 +301,7 @@ class CandidateSet:
         cp = np.array(self.control_points, dtype=np.float64)
         if cp.ndim != 4 or cp.shape[1:] != (N_SEGMENTS, DEGREE + 1, 2):
             raise ValueError(f"control_points must have shape (N, 3, 6, 2), got {cp.shape}")
-        if not np.all(np.isfinite(cp)):
+        if not np.isfinite(cp).all():
             raise ValueError("control_points must be finite")
         n = cp.shape[0]
         object.__setattr__(self, "control_points", _readonly(cp))
@@ -313,7 +313,7 @@ class CandidateSet:
                     f"got {arr.shape} {arr.dtype}"
                 )
             object.__setattr__(self, name, _readonly(arr.astype(np.int64)))
-        if not np.all((self.kind == OVERTAKE) | (self.kind == LANE_KEEP)):
+        if not ((self.kind == OVERTAKE) | (self.kind == LANE_KEEP)).all():
             raise ValueError("CandidateSet.kind values must be OVERTAKE or LANE_KEEP")
 
     def __len__(self) -> int:
@@ -404,7 +404,7 @@ class CandidateSet:
             u = u[None]
         if u.ndim > 2 or (u.ndim == 2 and u.shape[0] != n):
             raise ValueError(f"u must have shape (k,) or ({n}, k), got {u.shape}")
-        if not np.all(np.isfinite(u)) or (u.size and (u.min() < 0.0 or u.max() > 1.0)):
+        if not np.isfinite(u).all() or (u.size and (u.min() < 0.0 or u.max() > 1.0)):
             raise ValueError("u must be finite and in [0, 1]")
         return self._derivatives_unchecked(u, max_order)
 
@@ -442,7 +442,7 @@ class CandidateSet:
         if not 0 <= max_order <= 3:
             raise ValueError(f"max_order must be in [0, 3], got {max_order}")
         fraction = np.asarray(fraction, dtype=np.float64)
-        if fraction.ndim != 1 or not np.all(np.isfinite(fraction)) or (
+        if fraction.ndim != 1 or not np.isfinite(fraction).all() or (
                 fraction.size and (fraction.min() < 0.0 or fraction.max() > 1.0)):
             raise ValueError("fraction must be a finite 1-D array in [0, 1]")
         u, total = self._u_at_arc_fraction(fraction, n_dense)
@@ -450,9 +450,9 @@ class CandidateSet:
         length = total[:, None]
         d = self._derivatives_unchecked(u, 3)
         x1, x2, x3 = d[1], d[2], d[3]
-        q = np.sqrt(np.sum(x1 * x1, axis=-1))
-        q1 = np.sum(x1 * x2, axis=-1) / q
-        q2 = (np.sum(x2 * x2, axis=-1) + np.sum(x1 * x3, axis=-1) - q1 * q1) / q
+        q = np.sqrt(_dot2(x1, x1))
+        q1 = _dot2(x1, x2) / q
+        q2 = (_dot2(x2, x2) + _dot2(x1, x3) - q1 * q1) / q
         u1 = length / q
         u2 = -(length**2) * q1 / q**3
         u3 = -(length**3) * (q2 * q - 3.0 * q1 * q1) / q**5
@@ -541,6 +541,11 @@ class CandidateSet:
         # Normalised rows s / S in [0, 1]; the slope du/d(s/S) = S / (ds/du).
         u = _invert_monotone_rows(s_table / length[:, None], u_grid, length[:, None] / ds_du, fraction)
         return u, length
+
+
+def _dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of planar vectors (..., 2), as ``np.sum(a * b, axis=-1)`` without its overhead."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
 
 
 def _check_n_dense(n_dense: object) -> int:

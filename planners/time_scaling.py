@@ -338,7 +338,7 @@ def _project_start_acceleration(a0: float, q0: float, s0: float, ds0: float, p0:
     """``a0`` if eqs. (14)/(15) hold at u0 within ``tolerance``, else the nearest a0 with |g_i(u0)| <= 1
     (g_i = alpha_i + beta_i a0 is affine in a0 there); ``a0`` unchanged if no a0 meets them."""
     g = math.exp(2.0 * q0) * (p0 + qd0 * ((a0 * math.exp(-2.0 * q0) - ds0) / s0)) / lim  # as the start check
-    if np.max(np.abs(g)) <= 1.0 + tolerance:
+    if np.abs(g).max() <= 1.0 + tolerance:
         return a0
     alpha = math.exp(2.0 * q0) * (p0 - qd0 * ds0 / s0) / lim
     beta = qd0 / (s0 * lim)
@@ -385,10 +385,10 @@ def _start_state(s0: float, ds0: float, p0: np.ndarray, qd0: np.ndarray, v0: flo
     dq0 = (a0 * math.exp(-2.0 * q0) - ds0) / s0
     jmax = limits.jerk_max
     if jmax is not None and j0 is not None and config.project_start_state:
-        j0 = float(np.clip(j0, -jmax, jmax))
+        j0 = float(min(max(j0, -jmax), jmax))
     start_g = math.exp(2.0 * q0) * (p0 + qd0 * dq0) / lim
     reason = ""
-    if np.max(np.abs(start_g)) > 1.0 + tol:
+    if np.abs(start_g).max() > 1.0 + tol:
         names = ("ax", "ay", "alpha")
         worst = int(np.argmax(np.abs(start_g)))
         reason = (f"start state (v0={v0:.3f} m/s, a0={a0:.3f} m/s^2) violates eq. (14)/(15) at u0: "
@@ -441,9 +441,9 @@ def _check_path(path: Sequence[np.ndarray] | np.ndarray, k: int, name: str = "pa
         raise ValueError(
             f"{name} must have shape ({' or '.join(map(str, n_arrays))}, {k}, 2) = [X, X', X'', ...] "
             f"each (k, 2); got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite (found NaN or inf)")
-    if np.any(np.hypot(arr[1, :, 0], arr[1, :, 1]) <= 1e-9):
+    if (np.hypot(arr[1, :, 0], arr[1, :, 1]) <= 1e-9).any():
         raise ValueError(f"{name}: X'(u) must be nonzero at every sample (regular path)")
     return arr
 
@@ -466,11 +466,11 @@ def _check_speed_guess(guess: object) -> tuple[np.ndarray, np.ndarray]:
     if arc.ndim != 1 or v.shape != arc.shape or arc.shape[0] < 2:
         raise ValueError(f"initial_speed: arc and speed must be 1-D arrays of equal length >= 2, got shapes "
                          f"{arc.shape} and {v.shape}")
-    if not (np.all(np.isfinite(arc)) and np.all(np.isfinite(v))):
+    if not (np.isfinite(arc).all() and np.isfinite(v).all()):
         raise ValueError("initial_speed must be finite (found NaN or inf)")
-    if arc[0] < 0.0 or np.any(np.diff(arc) <= 0.0):
+    if arc[0] < 0.0 or (np.diff(arc) <= 0.0).any():
         raise ValueError("initial_speed: arc must be strictly increasing from >= 0")
-    if np.any(v <= 0.0):
+    if (v <= 0.0).any():
         raise ValueError("initial_speed: every speed must be > 0 (udot = exp(Q) > 0)")
     return arc, v
 
@@ -558,7 +558,7 @@ class TimeScalingResult:
         u = t / self.traversal_time
         for _ in range(50):
             err = traversal_time(self.control_points, u) - t  # exact for any order of u (signed panels)
-            if np.max(np.abs(err)) <= 1e-12:
+            if np.abs(err).max() <= 1e-12:
                 break
             u = np.clip(u - err * np.exp(self.q(u)), 0.0, 1.0)
         return u
@@ -581,7 +581,7 @@ class TimeScalingResult:
         u = np.asarray(u, dtype=np.float64)
         if u.ndim != 1 or u.shape[0] < 2:
             raise ValueError(f"u must be a 1-D array with at least 2 samples, got shape {u.shape}")
-        if not np.all(np.isfinite(u)) or u[0] < 0.0 or u[-1] > 1.0 or np.any(np.diff(u) <= 0.0):
+        if not np.isfinite(u).all() or u[0] < 0.0 or u[-1] > 1.0 or (np.diff(u) <= 0.0).any():
             raise ValueError("u must be finite, strictly increasing and in [0, 1]")
         arr = _check_path(path, u.shape[0], "path", n_arrays=(3, 4))
         with np.errstate(over="ignore", invalid="ignore"):  # a non-finite profile fails TimedTrajectory's checks
@@ -654,7 +654,7 @@ def speed_guess(previous: TimedTrajectory, t: float) -> tuple[np.ndarray, np.nda
     arc = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))))
     keep = np.concatenate(([True], np.diff(arc) > 1e-9))  # a standstill adds no arc length
     arc, v = arc[keep], v[keep]
-    if arc.size < 2 or not np.all(v > 0.0) or not np.all(np.isfinite(v)):
+    if arc.size < 2 or not (v > 0.0).all() or not np.isfinite(v).all():
         return None
     return arc, v
 
@@ -1005,9 +1005,9 @@ class TimeScaler:
         g, Q = self._constraint_values(w, geo)
         r = geo["s_over_vt"] * np.exp(Q) - 1.0
         obj = float(self._wq @ (r * r)) + float(w @ self._S @ w)
-        viol = max(float(np.max(np.abs(g))) - 1.0, float(np.max(Q - geo["log_cap"])), 0.0)
+        viol = max(float(np.abs(g).max()) - 1.0, float((Q - geo["log_cap"]).max()), 0.0)
         if "inv_jmax" in geo:
-            viol = max(viol, float(np.max(np.abs(self._jerk_values(w, geo)))) - 1.0)
+            viol = max(viol, float(np.abs(self._jerk_values(w, geo)).max()) - 1.0)
         return obj + self.config.penalty_weight * viol, viol
 
     # ---- main entry -------------------------------------------------------------------------
@@ -1256,7 +1256,7 @@ class TimeScaler:
         res = qp.solver.solve(raise_error=False)
         st.admm += res.info.iter
         x = res.x
-        if res.info.status_val not in _SOLVED or x is None or not np.all(np.isfinite(x)):
+        if res.info.status_val not in _SOLVED or x is None or not np.isfinite(x).all():
             st.delta *= 0.25
             self._tighten(qp, st)
             st.warm_x[:] = 0.0
@@ -1279,7 +1279,7 @@ class TimeScaler:
             # linearisation misses 2 s dQ'^2 / R_bar; if that would push the full step over a
             # bound, solve the QP once more from the same point with those rows lowered by it.
             quad = 2.0 * lin.c2 * step.d1**2
-            if st.soc is None and np.any(lin.h + step.h + 3.0 * step.dQ + quad > st.ba + st.relax):
+            if st.soc is None and (lin.h + step.h + 3.0 * step.dQ + quad > st.ba + st.relax).any():
                 st.soc = quad
                 st.warm_x[:] = x
                 st.warm_y[:] = st.y
@@ -1300,10 +1300,10 @@ class TimeScaler:
         for t in (1.0, 0.5, 0.25):
             r_lin = bbar * (1.0 + t * step.dQ) - 1.0
             w_t = st.w + t * step.dw
-            viol_lin = max(float(np.max(np.abs(lin.g + t * step.g) + 2.0 * t * step.dQ)) - 1.0,
-                           float(np.max(Q + t * step.dQ - st.log_cap)), 0.0)
+            viol_lin = max(float((np.abs(lin.g + t * step.g) + 2.0 * t * step.dQ).max()) - 1.0,
+                           float((Q + t * step.dQ - st.log_cap).max()), 0.0)
             if step.h is not None:
-                viol_lin = max(viol_lin, float(np.max(np.abs(lin.h + t * step.h) + 3.0 * t * step.dQ)) - 1.0)
+                viol_lin = max(viol_lin, float((np.abs(lin.h + t * step.h) + 3.0 * t * step.dQ).max()) - 1.0)
             predicted = phi - (float(wq @ (r_lin * r_lin)) + float(w_t @ S @ w_t) + mu * viol_lin)
             if predicted <= 1e-9 + 1e-6 * phi:
                 return False, t, predicted, ratio, phi_t, viol_t
@@ -1318,7 +1318,7 @@ class TimeScaler:
         """Line search, trust-region update and stopping tests of one SCP iteration; True to stop."""
         cfg = self.config
         accepted, t, predicted, ratio, phi_t, viol_t = self._line_search(st, geo, lin, step)
-        size = float(np.max(np.abs(step.dQ)))
+        size = float(np.abs(step.dQ).max())
         if not accepted:
             if qp_exact and t == 1.0 and predicted <= 1e-9 + 1e-6 * st.phi and not self._tighten(qp, st):
                 st.converged = True  # the accurate QP predicts no decrease: stationary point
@@ -1423,14 +1423,14 @@ class TimeScaler:
         v = geo["s_over_vt"] * v_target * np.exp(Q)
         excess = np.max(np.abs(g), axis=1) * lim - lim
         residuals = {
-            "eq12_speed": max(float(np.max(v - speed_bound)), 0.0),
+            "eq12_speed": max(float((v - speed_bound).max()), 0.0),
             "eq14_ax": max(float(excess[0]), 0.0),
             "eq14_ay": max(float(excess[1]), 0.0),
             "eq15_alpha": max(float(excess[2]), 0.0),
         }
-        rel = max(float(np.max(np.abs(g))) - 1.0, float(np.max(v / speed_bound)) - 1.0, 0.0)
+        rel = max(float(np.abs(g).max()) - 1.0, float((v / speed_bound).max()) - 1.0, 0.0)
         if qp.jerk:
-            h = np.max(np.abs(self._jerk_values(w, geo)))
+            h = np.abs(self._jerk_values(w, geo)).max()
             residuals["jerk"] = max(float(h - 1.0) * limits.jerk_max, 0.0)
             rel = max(rel, float(h) - 1.0)
         feasible = rel <= self.config.feasibility_tolerance

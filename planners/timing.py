@@ -97,7 +97,7 @@ class CandidateTiming:
     def start_acceleration(self, last_acceleration: float) -> float:
         """a0 of eq. (13): the last commanded acceleration within the bounds of eq. (14)."""
         ax = self.config.limits.ax_max
-        return float(np.clip(last_acceleration, -ax, ax))
+        return float(min(max(last_acceleration, -ax), ax))
 
     def profile(self, family: CandidateSet, j: int, v_target: float, scene: Scene, start: EgoState,
                 start_jerk: float | None = None) -> Profile | None:

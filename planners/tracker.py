@@ -131,7 +131,7 @@ def _check_trajectory(trajectory: Any) -> None:
     if not isinstance(trajectory, TimedTrajectory):
         raise TypeError(f"trajectory must be a TimedTrajectory, got {type(trajectory).__name__}")
     for name in ("t", "x", "y", "heading", "v", "a", "yaw_rate"):
-        if not np.all(np.isfinite(np.asarray(getattr(trajectory, name), dtype=float))):
+        if not np.isfinite(np.asarray(getattr(trajectory, name), dtype=float)).all():
             raise ValueError(f"trajectory.{name} contains non-finite values")
 
 
@@ -286,4 +286,5 @@ def track(
         # Brake at most to standstill this period: stopping at the end of a plan (SYSTEM-STOP)
         # must not turn the station/speed feedback into reversing.
         a_low = min(max(a_low, -speed / config.control_period), a_high)
-    return np.array([np.clip(accel, a_low, a_high), np.clip(steer, *config.steering_bounds)], dtype=float)
+    steer_low, steer_high = config.steering_bounds
+    return np.array([min(max(accel, a_low), a_high), min(max(steer, steer_low), steer_high)], dtype=float)

@@ -60,7 +60,8 @@ class TimedTrajectory:
 
     def at(self, t: float | np.ndarray) -> dict[str, np.ndarray]:
         """Linearly interpolated state at time(s) ``t`` (clamped to the trajectory's span)."""
-        tt = np.clip(t, self.t[0], self.t[-1])
+        lo, hi = self.t[0], self.t[-1]
+        tt = min(max(t, lo), hi) if isinstance(t, float) else np.clip(t, lo, hi)
         return {name: np.interp(tt, self.t, getattr(self, name)) for name in _STATE_FIELDS}
 
     def head(self, horizon: float) -> TimedTrajectory:

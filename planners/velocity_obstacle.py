@@ -115,14 +115,14 @@ def _vectors(name: str, value: object) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim < 1 or arr.shape[-1] != 2:
         raise ValueError(f"{name} must have shape (..., 2), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite")
     return arr
 
 
 def _radius(value: object) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+    if not np.isfinite(arr).all() or (arr < 0.0).any():
         raise ValueError("radius must be finite and >= 0 m")
     return arr
 
@@ -198,7 +198,7 @@ def _interval(
             # closest approach comes by T (-r.V <= T |V|^2) or it is inside at T.
             wx, wy = rx - T * v2x, ry - T * v2y
             infinite_ok = (v1x != 0) | (v1y != 0)
-            if not np.all(infinite_ok):
+            if not infinite_ok.all():
                 at_minus_v2 = (rv2 <= T * (v2x * v2x + v2y * v2y)) | (wx * wx + wy * wy < R * R)
                 infinite_ok = infinite_ok | at_minus_v2
             lo_ok = np.where(np.isfinite(lo), edge_within(lo), infinite_ok)
@@ -223,7 +223,7 @@ def _interval(
         empty = ~(lo < hi)
         lo, hi = np.where(empty, np.inf, lo), np.where(empty, -np.inf, hi)
         inside = g < 0
-        if np.any(inside):
+        if inside.any():
             lo, hi = np.where(inside, -np.inf, lo), np.where(inside, np.inf, hi)
         return lo, hi
 
@@ -248,7 +248,7 @@ def predict_constant_velocity(position: np.ndarray, velocity: np.ndarray, t: np.
     if position.ndim != 2 or velocity.shape != position.shape:
         raise ValueError(f"position and velocity must both have shape (n, 2), got {position.shape}, {velocity.shape}")
     t = np.asarray(t, dtype=float)
-    if t.ndim not in (1, 2) or not np.all(np.isfinite(t)):
+    if t.ndim not in (1, 2) or not np.isfinite(t).all():
         raise ValueError(f"t must be finite with shape (K,) or (N, K), got {t.shape}")
     if t.ndim == 1:
         return position[:, None, :] + t[None, :, None] * velocity[:, None, :]
@@ -369,7 +369,7 @@ def inflated_radius(
     parts = {}
     for name, value in (("r_ego", r_ego), ("r_traffic", r_traffic), ("position_sigma", position_sigma)):
         arr = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+        if not np.isfinite(arr).all() or (arr < 0.0).any():
             raise ValueError(f"{name} must be finite and >= 0 m")
         parts[name] = arr
     out = parts["r_ego"] + parts["r_traffic"] + k * parts["position_sigma"]

@@ -87,7 +87,7 @@ def oriented_plan_conflict(traj: TimedTrajectory, traffic_position: np.ndarray, 
     if position.shape != velocity.shape:
         raise ValueError(f"traffic_position and traffic_velocity must have the same shape (n, 2), got "
                          f"{position.shape} and {velocity.shape}")
-    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+    if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
         raise ValueError("traffic_position and traffic_velocity must be finite")
     inflation = float(k_sigma) * float(position_sigma)
     if not (math.isfinite(inflation) and inflation >= 0.0):
