@@ -462,9 +462,9 @@ class PaperPlanner:
         """6. The SLOW-DOWN fallback: brake along a prompt lane keeping to the fallback lane, to the
         admissible speed but not below rule ``follower_speed``'s, at the rate the leader needs
         (:func:`planners.fallback.slow_down_profile`: comfortable, or an emergency brake, flagged True).
-        Rule ``escape_lane``: instead of an emergency brake there, a comfortable one into a free
-        adjacent lane, to the speed that follows that lane's leader (no braking without one), when
-        it meets no car ahead."""
+        Rule ``escape_lane``: instead of an emergency brake there, a brake into a free adjacent lane,
+        to the speed that follows that lane's leader (no braking without one), when it meets no car
+        ahead: comfortable where that lane allows, else an emergency brake too, flagged as one."""
         cfg = self.config
         v0 = max(self.start.speed, 0.1)
         y_target = fallback_target(scene, self.home_lane, cfg)
@@ -478,9 +478,9 @@ class PaperPlanner:
                 leader = scene.nearest_ahead(there)
                 follow = math.inf if leader is None else gap_follow_speed(
                     float(scene.position[leader, 0]) - VEHICLE_LENGTH, float(scene.velocity[leader, 0]), cfg)
-                escape, _ = self._brake_towards(scene, y_escape, there, min(follow, v0))
+                escape, escape_emergency = self._brake_towards(scene, y_escape, there, min(follow, v0))
                 if not math.isfinite(braking_conflict(escape, scene, self.footprint_sigma, cfg)):
-                    return escape, False
+                    return escape, escape_emergency
         return traj, emergency
 
     def _brake_towards(self, scene: Scene, y_target: float, lanes: np.ndarray,

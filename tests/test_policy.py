@@ -432,6 +432,32 @@ def test_a_fallback_that_would_brake_beyond_comfort_escapes_into_the_free_lane()
     assert info["is_success"] and not info["crashed"]
 
 
+def test_every_fallback_braking_beyond_comfort_is_counted_as_an_emergency():
+    """A SLOW-DOWN plan not flagged as an emergency brakes at most at comfort_deceleration (or at what
+    it starts from, ramping out of an earlier brake); every other one is counted in emergency_steps.
+    dense-reactive tuning seed 10281 at the default noise: a fallback whose brake in its own lane and
+    whose escape into the free lane (rule escape_lane) both brake at the action bound at once; the
+    escape was returned unflagged, so its steps went uncounted."""
+    env = gym.make("overtake-dense-reactive-v0")
+    planner = PaperPlanner(env)
+    comfort = planner.config.extensions.comfort_deceleration
+    obs, _ = env.reset(seed=10281)
+    flagged = 0
+    for _ in range(40):
+        action, _ = planner.predict(obs)
+        plan = planner.plan
+        if plan.kind == "fallback" and planner.last_info["replanned"]:
+            if plan.emergency:
+                flagged += 1
+            else:
+                floor = min(float(planner.start.acceleration), -comfort)
+                assert plan.trajectory.a.min() >= floor - 1e-9, planner.last_info["state"]
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    assert flagged >= 1 and planner.last_info["emergency_steps"] >= 3 * flagged
+
+
 def test_vo_judges_home_lane_traffic_beyond_the_overtaken_platoon_on_the_preview_only():
     """candidate_scales(preview_only=...): the nominal timing of a pass's return leg drives at cruise
     speed into a slow car further up the home lane (beyond the gap it returns to); judged on every
