@@ -122,6 +122,8 @@ class ExtensionConfig:
     min_lane_change_fraction: float = 0.3  # ... at least this fraction of the lane-change length
     speed_passes: int = 3  # screenings at the admissible speed after the one at cruise speed, while the best
     # pass is below overtake_min_scale (planners.search: the paper screens once; 1 = one such second pass)
+    lane_keep_speed_passes: int = 0  # opt-in: screenings of the lane keeping at the speed the last one admitted,
+    # each kept only if the candidate is admissible at its own nominal timing (planners.search)
     merge_offset: float | None = 1.0  # [m] a vehicle this far off its lane centre is changing lanes: the velocity
     # obstacle and the plan check also predict it at the lane centre it changes to (Scene.collision_traffic;
     # a lane change the prediction along the road does not show); None: off
@@ -156,9 +158,10 @@ class ExtensionConfig:
             _check_ranges(self, (("merge_offset", 0.1, 2.0),))
         if self.arrival_offset is not None:
             _check_ranges(self, (("arrival_offset", 0.0, 2.0),))
-        passes = self.speed_passes
-        if isinstance(passes, bool) or not isinstance(passes, int) or not 0 <= passes <= 10:
-            raise ValueError(f"ExtensionConfig.speed_passes must be an integer in [0, 10], got {self.speed_passes!r}")
+        for name in ("speed_passes", "lane_keep_speed_passes"):
+            passes = getattr(self, name)
+            if isinstance(passes, bool) or not isinstance(passes, int) or not 0 <= passes <= 10:
+                raise ValueError(f"ExtensionConfig.{name} must be an integer in [0, 10], got {passes!r}")
         if self.merge_noise_sigmas is not None:
             _check_ranges(self, (("merge_noise_sigmas", 0.5, 10.0),))
         budget = self.replan_admm_budget

@@ -234,6 +234,8 @@ def _evaluate_side(ctx: SearchContext, pass_lane: int) -> CandidateEvaluation:
     offset = scene.ego_lateral - LANE_WIDTH * pass_lane
     v_nom = cfg.desired_speed
     family, searched, s_res = _screen(ctx, front, home_y, pass_lane, offset, v_nom)
+    if cfg.extensions.lane_keep_speed_passes:
+        s_res[0] = _lane_keep_speed(ctx, family, front, home_y, float(s_res[0]) * v_nom) / v_nom
     overtaking = searched[family.kind[searched] == OVERTAKE]
     best = select_candidate(s_res[overtaking]) if len(overtaking) else None
     for _ in range(cfg.extensions.speed_passes):
@@ -259,6 +261,31 @@ def _evaluate_side(ctx: SearchContext, pass_lane: int) -> CandidateEvaluation:
     time_feasible, profiles, best_overtake = _time_scale_ranked(ctx, family, ranking, s_res, v_nom)
     return CandidateEvaluation(family, searched, s_res, v_nom, best_overtake, front, ctx.assessment, pass_lane,
                                time_feasible, profiles)
+
+
+def _lane_keep_speed(ctx: SearchContext, family: CandidateSet, front: int | None, home_y: float,
+                     speed: float) -> float:
+    """Extension ``lane_keep_speed_passes``: the lane keeping's speed [m/s] above the cruise-speed
+    verdict ``speed``, by bisection up to ``desired_speed`` on "admissible (s >= 1) at its own nominal
+    timing", one screening per pass. The VO judges each sample at the candidate's nominal timing
+    (eqs. 2-5), so at cruise speed a slow car far ahead is judged from samples that reach it within the
+    preview, and the verdict (about that car's speed) holds the ego back far behind it, too far for the
+    car to be a detected front vehicle to pass. NaN (nothing admissible) stays NaN."""
+    cfg = ctx.config
+    lo, hi = speed, cfg.desired_speed
+    if not lo < hi - 0.1:  # also NaN
+        return speed
+    lane_keep = family.subset([0])
+    position, velocity, source = ctx.timing.collision_traffic(ctx.scene)
+    preview_only = beyond_platoon(ctx.scene, front, home_y)[source]
+    for _ in range(cfg.extensions.lane_keep_speed_passes):
+        mid = 0.5 * (lo + hi)
+        s = candidate_scales(lane_keep, position, velocity, ctx.semi_axes, mid, cfg, preview_only=preview_only)[0]
+        if s >= 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 def _time_scale_ranked(

@@ -458,6 +458,29 @@ def test_every_fallback_braking_beyond_comfort_is_counted_as_an_emergency():
     assert flagged >= 1 and planner.last_info["emergency_steps"] >= 3 * flagged
 
 
+def test_lane_keep_speed_passes_let_the_ego_close_in_on_a_slow_car_far_ahead():
+    """At cruise-speed nominal timing the VO judges a 5 m/s car 40 m ahead from samples that reach it
+    within the lane-keeping preview, and holds the ego at about that car's speed, 40 m behind it
+    (too far for it to be a front vehicle to pass). With ``lane_keep_speed_passes`` the lane keeping
+    is screened again at slower nominal speeds (bisection on admissibility at the speed's own timing):
+    faster than that verdict, at most the cruise speed, and admissible at its own nominal timing."""
+    from planners.screening import candidate_scales
+
+    env = gym.make("overtake-v0", config={"noise_position_std": 0.0, "noise_velocity_std": 0.0})
+    scenario = {"ego": {"lane": 1, "x": 60.0, "speed": 6.0}, "vehicles": [{"lane": 1, "x": 100.0, "speed": 5.0}]}
+    obs, _ = env.reset(seed=0, options={"scenario": scenario})
+    plain = PaperPlanner(env)
+    passes = PaperPlanner(env, config=PlannerConfig.from_dict({"extensions": {"lane_keep_speed_passes": 4}}))
+    ev_plain, ev = plain.evaluate_candidates(obs), passes.evaluate_candidates(obs)
+    v_plain, v = ev_plain.s_res[0] * ev_plain.nominal_speed, ev.s_res[0] * ev.nominal_speed
+    assert v_plain < 8.0 < v <= passes.config.desired_speed
+    ahead = np.array([[40.0, 4.0]]), np.array([[5.0, 0.0]])  # the car: 40 m ahead of the ego, in lane 1 (no noise)
+    assert candidate_scales(ev.family.subset([0]), *ahead, passes.semi_axes, float(v), passes.config)[0] >= 1.0
+    assert candidate_scales(ev.family.subset([0]), *ahead, passes.semi_axes, 15.0, passes.config)[0] < 1.0
+    with pytest.raises(ValueError, match="lane_keep_speed_passes"):
+        PlannerConfig.from_dict({"extensions": {"lane_keep_speed_passes": 11}})
+
+
 def test_vo_judges_home_lane_traffic_beyond_the_overtaken_platoon_on_the_preview_only():
     """candidate_scales(preview_only=...): the nominal timing of a pass's return leg drives at cruise
     speed into a slow car further up the home lane (beyond the gap it returns to); judged on every
