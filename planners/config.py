@@ -122,8 +122,8 @@ class ExtensionConfig:
     min_lane_change_fraction: float = 0.3  # ... at least this fraction of the lane-change length
     speed_passes: int = 3  # screenings at the admissible speed after the one at cruise speed, while the best
     # pass is below overtake_min_scale (planners.search: the paper screens once; 1 = one such second pass)
-    lane_keep_speed_passes: int = 0  # opt-in: screenings of the lane keeping at the speed the last one admitted,
-    # each kept only if the candidate is admissible at its own nominal timing (planners.search)
+    lane_keep_speed_passes: int = 0  # opt-in: bisection steps (one lane-keeping screening each) for the fastest
+    # lane-keeping speed up to desired_speed admissible at its own nominal timing (planners.search); 0: off
     merge_offset: float | None = 1.0  # [m] a vehicle this far off its lane centre is changing lanes: the velocity
     # obstacle and the plan check also predict it at the lane centre it changes to (Scene.collision_traffic;
     # a lane change the prediction along the road does not show); None: off
