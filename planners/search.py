@@ -276,8 +276,7 @@ def _lane_keep_speed(ctx: SearchContext, family: CandidateSet, front: int | None
     if not lo < hi - 0.1:  # also NaN
         return speed
     lane_keep = family.subset([0])
-    position, velocity, source = ctx.timing.collision_traffic(ctx.scene)
-    preview_only = beyond_platoon(ctx.scene, front, home_y)[source]
+    position, velocity, preview_only = _screening_traffic(ctx, front, home_y)
     for _ in range(cfg.extensions.lane_keep_speed_passes):
         mid = 0.5 * (lo + hi)
         s = candidate_scales(lane_keep, position, velocity, ctx.semi_axes, mid, cfg, preview_only=preview_only)[0]
@@ -332,19 +331,21 @@ def _screen(
     )
     searched = _searched(ctx, family)
     s_res = np.full(len(family), np.nan)
-    position, velocity, source = ctx.timing.collision_traffic(scene)
+    position, velocity, preview_only = _screening_traffic(ctx, front, home_y)
     s_res[searched] = candidate_scales(
-        family.subset(searched),
-        position,
-        velocity,
-        ctx.semi_axes,
-        v_nom,
-        cfg,
-        preview_only=beyond_platoon(scene, front, home_y)[source],
+        family.subset(searched), position, velocity, ctx.semi_axes, v_nom, cfg, preview_only=preview_only
     )
     if not math.isfinite(length):  # the front vehicle is not slower: nothing to overtake
         s_res[family.kind == OVERTAKE] = np.nan
     return family, searched, s_res
+
+
+def _screening_traffic(ctx: SearchContext, front: int | None, home_y: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The traffic the VO screens against (positions, velocities: the scene's collision traffic) and, per
+    row, whether it is judged on the lane-keeping preview only (home-lane vehicles beyond the platoon)."""
+    position, velocity, source = ctx.timing.collision_traffic(ctx.scene)
+    return position, velocity, beyond_platoon(ctx.scene, front, home_y)[source]
 
 
 def _searched(ctx: SearchContext, family: CandidateSet) -> np.ndarray:
